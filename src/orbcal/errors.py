@@ -1,0 +1,20 @@
+"""Domain exceptions. Each subclasses a built-in; the CLI turns them into one line and exit 2."""
+
+
+class OrbcalInputError(ValueError):
+    """Bad input: the message names the file, row, column or key and what was expected."""
+
+
+class ScenarioError(OrbcalInputError):
+    """A scenario file or built-in that does not validate."""
+
+
+class DatasetError(OrbcalInputError):
+    """A telemetry dataset that does not satisfy the contract."""
+
+
+class CalibrationFileError(OrbcalInputError):
+    """A calibration.json that cannot be read or has the wrong shape."""
+
+
+__all__ = ["OrbcalInputError", "ScenarioError", "DatasetError", "CalibrationFileError"]

@@ -1,0 +1,122 @@
+"""The in-memory telemetry dataset every estimator takes (validated, SI, contract frames).
+
+A :class:`Dataset` holds only usable samples: rows marked ``valid = 0``, non-finite gyro
+rows and bad star quaternions have been dropped by the reader and counted in
+``rejected_*``; star quaternions are unit and sign-continuous.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from orbcal.attitude.quaternion import dcm_from_quat
+
+__all__ = ["GyroStream", "StarStream", "SensorSpec", "Truth", "Dataset"]
+
+
+@dataclass(frozen=True)
+class GyroStream:
+    """Gyro samples in the gyro frame G.
+
+    Attributes
+    ----------
+    t : ndarray, shape (N,)
+        Strictly increasing sample times (s).
+    omega_G : ndarray, shape (N, 3) or None
+        Measured rate at the instant ``t`` (rad/s), for a rate gyro.
+    dtheta_G : ndarray, shape (N, 3) or None
+        Rotation vector over ``(t[k-1], t[k]]`` (rad), for an integrating gyro; row 0 only
+        starts the series (its value is not used).
+    """
+
+    t: np.ndarray
+    omega_G: np.ndarray | None = None
+    dtheta_G: np.ndarray | None = None
+
+    @property
+    def kind(self) -> str:
+        """``"rate"`` or ``"increment"``."""
+        return "rate" if self.omega_G is not None else "increment"
+
+    def rates(self):
+        """Rates and their times: ``(t, omega_G)``. For increments, the mean rate of each
+        interval ``dtheta/dt`` tagged at the interval's middle (N-1 rows)."""
+        if self.omega_G is not None:
+            return self.t, self.omega_G
+        dt = np.diff(self.t)
+        return 0.5 * (self.t[1:] + self.t[:-1]), self.dtheta_G[1:] / dt[:, None]
+
+
+@dataclass(frozen=True)
+class StarStream:
+    """Star-tracker attitudes ``q_IS`` (unit, sign-continuous), times (s), strictly increasing."""
+
+    t: np.ndarray
+    q_IS: np.ndarray
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """Sensor noise specs from ``meta.json``; ``None`` where not stated (then estimate them).
+
+    gyro_arw : rad/s/√Hz (= rad/√s); gyro_rrw : rad/s²/√Hz (= rad/s^1.5);
+    star_sigma : ndarray (3,), rad, 1σ about S x, y and the boresight z.
+    """
+
+    gyro_arw: float | None = None
+    gyro_rrw: float | None = None
+    star_sigma: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Truth:
+    """What ``orbcal simulate`` knows: ``truth.json`` values and the ``truth.csv`` history."""
+
+    gyro_bias: np.ndarray  # (3,) rad/s, mean over the dataset
+    gyro_matrix: np.ndarray  # (3, 3) M, mean over the dataset
+    scale_factor_error: np.ndarray  # (3,)
+    misalignment: np.ndarray  # (3, 3), zero diagonal
+    q_BS_actual: np.ndarray  # (4,)
+    t: np.ndarray | None = None  # (K,) truth.csv times
+    q_IB: np.ndarray | None = None  # (K, 4)
+    omega_B: np.ndarray | None = None  # (K, 3)
+    raw: dict = field(default_factory=dict)  # the whole truth.json
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """A validated telemetry dataset (see the module docstring)."""
+
+    gyro: GyroStream
+    star: StarStream
+    q_BG: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    q_BS: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    spec: SensorSpec = field(default_factory=SensorSpec)
+    star_latency_s: float = 0.0
+    epoch: str | None = None
+    rejected_gyro_samples: int = 0
+    rejected_star_samples: int = 0
+    warnings: tuple = ()
+    truth: Truth | None = None
+    source: str = ""
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def C_GS(self) -> np.ndarray:
+        """Nominal ``C_GS = C_GB C_BS`` (3x3)."""
+        return dcm_from_quat(self.q_BG).T @ dcm_from_quat(self.q_BS)
+
+    @property
+    def span_s(self) -> float:
+        """Overlap of the gyro and star-tracker streams (s)."""
+        return float(min(self.gyro.t[-1], self.star.t[-1]) - max(self.gyro.t[0], self.star.t[0]))
+
+    def data_summary(self) -> dict:
+        """The ``data`` block of ``calibration.json``."""
+        return {
+            "gyro_samples": int(len(self.gyro.t)),
+            "star_samples": int(len(self.star.t)),
+            "span_s": self.span_s,
+            "rejected_gyro_samples": int(self.rejected_gyro_samples),
+            "rejected_star_samples": int(self.rejected_star_samples),
+        }
