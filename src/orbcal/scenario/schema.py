@@ -1,0 +1,175 @@
+"""The scenario file (TOML), validated: every key, its unit, its shape and its range.
+
+Units are in the key names where they are not SI (``arw_deg_per_sqrt_h``,
+``noise_cross_arcsec``, ``rate_hz``). Unknown keys are errors. See ``docs/scenario.md``.
+"""
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+__all__ = ["Scenario"]
+
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Quat = Annotated[list[float], Field(min_length=4, max_length=4)]
+Mat3 = Annotated[list[Vec3], Field(min_length=3, max_length=3)]
+NonNeg = Annotated[float, Field(ge=0)]
+Pos = Annotated[float, Field(gt=0)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _check_quat(q):
+    n = sum(x * x for x in q) ** 0.5
+    if n < 1e-9:
+        raise ValueError("must be a non-zero quaternion [q0, q1, q2, q3]")
+    return [x / n for x in q]
+
+
+class Simulation(_Strict):
+    dt_s: Pos = 0.01
+    seed: int = 1
+    duration_s: Pos | None = None  # default: the end of the manoeuvre sequence
+
+
+class Mode(_Strict):
+    frequency_hz: Pos
+    damping_ratio: NonNeg = 0.005
+    coupling_sqrt_kg_m: Vec3
+
+
+class Spacecraft(_Strict):
+    inertia_kg_m2: Mat3 | Vec3 = [10.0, 12.0, 8.0]
+    q_IB0: Quat = [1.0, 0.0, 0.0, 0.0]
+    omega_B0_rad_s: Vec3 = [0.0, 0.0, 0.0]
+    modes: list[Mode] = []
+
+    _q = field_validator("q_IB0")(_check_quat)
+
+    @field_validator("inertia_kg_m2")
+    @classmethod
+    def _inertia(cls, v):
+        if isinstance(v[0], (int, float)):
+            if min(v) <= 0:
+                raise ValueError("principal moments must be > 0")
+            return [[v[0], 0.0, 0.0], [0.0, v[1], 0.0], [0.0, 0.0, v[2]]]
+        return v
+
+
+class Wheels(_Strict):
+    layout: Literal["pyramid", "orthogonal", "custom"] = "pyramid"
+    count: Annotated[int, Field(ge=3, le=8)] = 4
+    elevation_deg: float = 35.26
+    axes_B: list[Vec3] | None = None
+    max_torque_N_m: Pos = 0.05
+    max_momentum_N_m_s: Pos = 0.5
+    initial_momentum_N_m_s: list[float] | None = None
+
+    @model_validator(mode="after")
+    def _axes(self):
+        if self.layout == "custom" and not self.axes_B:
+            raise ValueError("layout 'custom' needs axes_B")
+        return self
+
+
+class Orbit(_Strict):
+    altitude_m: Pos = 550e3
+    inclination_deg: float = 97.6
+    raan_deg: float = 0.0
+    arg_latitude_deg: float = 0.0
+    gravity_gradient: bool = True
+    sun_direction_I: Vec3 = [1.0, 0.0, 0.0]
+
+
+class Control(_Strict):
+    natural_frequency_rad_s: Pos = 0.4
+    damping_ratio: Pos = 0.9
+    knowledge: Literal["truth", "sensors"] = "truth"
+
+
+class Thermal(_Strict):
+    misalignment_amplitude_rad: Mat3 = [[0.0] * 3] * 3
+    period_s: Pos | None = None  # default: the orbit period
+    phase_deg: float = 0.0
+
+
+class Gyro(_Strict):
+    rate_hz: Pos = 10.0
+    output: Literal["rate", "increment"] = "rate"
+    q_BG: Quat = [1.0, 0.0, 0.0, 0.0]
+    mounting_error_rad: Vec3 = [0.0, 0.0, 0.0]
+    bias_rad_s: Vec3 = [0.0, 0.0, 0.0]
+    scale_factor_error: Vec3 = [0.0, 0.0, 0.0]
+    misalignment_rad: Mat3 = [[0.0] * 3] * 3
+    arw_deg_per_sqrt_h: NonNeg = 0.0
+    rrw_deg_per_h_per_sqrt_h: NonNeg = 0.0
+    bias_instability_deg_per_h: NonNeg = 0.0
+    bias_instability_tau_s: Pos = 300.0
+    quantization_rad_s: NonNeg = 0.0
+    quantization_rad: NonNeg = 0.0
+    saturation_deg_s: NonNeg = 0.0
+    thermal: Thermal = Thermal()
+
+    _q = field_validator("q_BG")(_check_quat)
+
+    @field_validator("misalignment_rad")
+    @classmethod
+    def _zero_diag(cls, v):
+        if any(abs(v[i][i]) > 0 for i in range(3)):
+            raise ValueError("the diagonal of the misalignment must be zero (scale errors go in scale_factor_error)")
+        return v
+
+
+class StarTracker(_Strict):
+    rate_hz: Pos = 5.0
+    q_BS: Quat = [1.0, 0.0, 0.0, 0.0]
+    mounting_error_rad: Vec3 = [0.0, 0.0, 0.0]
+    noise_cross_arcsec: NonNeg = 0.0
+    noise_boresight_arcsec: NonNeg = 0.0
+    sun_exclusion_deg: NonNeg = 0.0
+    earth_exclusion_deg: float | None = None  # margin above the Earth's limb; None: off
+    max_rate_deg_s: Pos = 1e9
+    outlier_probability: Annotated[float, Field(ge=0, le=1)] = 0.0
+    outlier_angle_deg: Annotated[list[Pos], Field(min_length=2, max_length=2)] = [0.5, 5.0]
+
+    _q = field_validator("q_BS")(_check_quat)
+
+
+class Manoeuvre(_Strict):
+    type: Literal["hold", "rotate", "slew"]
+    duration_s: NonNeg = 0.0  # a hold's length
+    axis_B: Vec3 | None = None
+    angle_deg: float | None = None
+    to_q_IB: Quat | None = None
+    rate_deg_s: Pos = 1.0
+    accel_deg_s2: Pos = 0.1
+    hold_after_s: NonNeg = 0.0
+    label: str = ""
+
+    @model_validator(mode="after")
+    def _needs(self):
+        if self.type == "hold" and self.duration_s <= 0:
+            raise ValueError("a hold needs duration_s > 0")
+        if self.type == "rotate" and (self.axis_B is None or self.angle_deg is None):
+            raise ValueError("a rotate needs axis_B and angle_deg")
+        if self.type == "slew" and self.to_q_IB is None and (self.axis_B is None or self.angle_deg is None):
+            raise ValueError("a slew needs to_q_IB, or axis_B and angle_deg")
+        if self.axis_B is not None and sum(x * x for x in self.axis_B) < 1e-18:
+            raise ValueError("axis_B must be non-zero")
+        return self
+
+
+class Scenario(_Strict):
+    name: str = "custom"
+    description: str = ""
+    simulation: Simulation = Simulation()
+    spacecraft: Spacecraft = Spacecraft()
+    wheels: Wheels = Wheels()
+    orbit: Orbit = Orbit()
+    control: Control = Control()
+    gyro: Gyro = Gyro()
+    star_tracker: StarTracker = StarTracker()
+    manoeuvres: list[Manoeuvre] = []
+    calibration_plan: dict | None = None  # written by `orbcal plan`, informational

@@ -1,0 +1,300 @@
+"""The closed-loop simulation kernel: dynamics, guidance, control, sensors, one time loop.
+
+Everything inside one numba function so that the loop runs at about a microsecond per
+dynamics step. Random numbers are drawn beforehand (``orbcal.sim.simulator``) and passed
+in, so a scenario and seed give identical output with or without the JIT.
+
+Timing: at each dynamics step ``k`` (``t_k = k dt``) the sensors due at ``t_k`` sample the
+state at ``t_k``; the controller runs at every gyro sample on the onboard knowledge of that
+instant (zero latency) and its torque is held until the next; then one RK4 step.
+"""
+
+import math
+
+import numpy as np
+
+from orbcal._jit import jit
+from orbcal.attitude.kernels import qerror_into, qmul_into, qpropagate_inplace, rotate_inv_into
+from orbcal.dynamics.orbit import gravity_gradient_into, orbit_position_unit
+from orbcal.dynamics.rigid_flex import rk4_step
+from orbcal.dynamics.wheels import allocate_into
+from orbcal.guidance.segments import reference_eval
+
+__all__ = ["simulate_kernel", "initial_float_state", "KNOWLEDGE_TRUTH", "KNOWLEDGE_SENSORS", "FS_SIZE"]
+
+KNOWLEDGE_TRUTH = 0
+KNOWLEDGE_SENSORS = 1
+
+
+@jit
+def _gyro_matrix(M0, M_amp, w_M, phase, t, out):
+    s = math.sin(w_M * t + phase)
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = M0[i, j] + M_amp[i, j] * s
+
+
+@jit
+def _matvec(A, v, out):
+    for i in range(3):
+        out[i] = A[i, 0] * v[0] + A[i, 1] * v[1] + A[i, 2] * v[2]
+
+
+# layout of the persistent float state carried between chunks (``fs``)
+FS_BIAS, FS_GM, FS_ACCQ, FS_MPREV, FS_QEST, FS_WEST, FS_WPREV, FS_TC, FS_QRES = (
+    0, 3, 6, 10, 13, 17, 20, 23, 26)
+FS_SIZE = 29
+# persistent integer state (``istate``): segment, gyro index, star index, estimate available
+IS_SEG, IS_IG, IS_JS, IS_HAVE = 0, 1, 2, 3
+
+
+@jit
+def simulate_kernel(
+    dt, k_start, k_end, n_steps, y, fs, istate,
+    # dynamics
+    I_B, Ainv, W, Wpinv, delta, Kmode, Cmode, tau_max, h_max, gg_on, u0, n_orb, raan, inc,
+    # guidance
+    s_t0, s_T, s_q0, s_axis, s_angle, s_rate, s_accel,
+    # control
+    Kp, Kd, knowledge, G2B, b_c, C_BS_nom, q_BS_nom,
+    # gyro
+    n_g, M0, M_amp, w_M, phase_M, C_SB_act, b0, gyro_noise, rw_steps, gm_phi, gm_noise,
+    quant, sat, increments,
+    # star tracker
+    n_s, q_BS_act, star_noise, sun_I, cos_sun_excl, cos_earth_excl, max_rate,
+    # outputs (gyro-rate)
+    gyro_out, truth_q, truth_w, bias_out, M_out, ref_q, ref_w, est_q, est_w, torque_out, h_out,
+    # outputs (star-rate)
+    star_q, star_valid,
+):
+    """Steps ``k_start .. k_end-1`` (of ``n_steps``) of ``dt`` from state ``y``; fill outputs.
+
+    ``y``, ``fs`` and ``istate`` carry the state between calls (chunks, for progress):
+    initialise ``fs`` with :func:`initial_float_state` and ``istate`` with zeros.
+    """
+    nw = W.shape[1]
+    nm = delta.shape[0]
+    ns = y.shape[0]
+    k1 = np.zeros(ns)
+    k2 = np.zeros(ns)
+    k3 = np.zeros(ns)
+    k4 = np.zeros(ns)
+    ytmp = np.zeros(ns)
+    T_ext = np.zeros(3)
+    tau = np.zeros(nw)
+    r_I = np.zeros(3)
+    r_B = np.zeros(3)
+    q_IR = np.zeros(4)
+    w_R = np.zeros(3)
+    dw_R = np.zeros(3)
+    w_RB = np.zeros(3)
+    dw_RB = np.zeros(3)
+    q_RB = np.zeros(4)
+    q_Rc = np.zeros(4)
+    dth = np.zeros(3)
+    w_S = np.zeros(3)
+    Mt = np.zeros((3, 3))
+    m_meas = np.zeros(3)
+    phi = np.zeros(3)
+    tmp3 = np.zeros(3)
+    tmp3b = np.zeros(3)
+    q_IS = np.zeros(4)
+    q_tmp = np.zeros(4)
+    bias = fs[FS_BIAS:FS_BIAS + 3]
+    gm = fs[FS_GM:FS_GM + 3]
+    acc_q = fs[FS_ACCQ:FS_ACCQ + 4]
+    m_prev = fs[FS_MPREV:FS_MPREV + 3]
+    q_est = fs[FS_QEST:FS_QEST + 4]
+    w_est = fs[FS_WEST:FS_WEST + 3]
+    w_est_prev = fs[FS_WPREV:FS_WPREV + 3]
+    T_c = fs[FS_TC:FS_TC + 3]
+    quant_res = fs[FS_QRES:FS_QRES + 3]
+    seg = istate[IS_SEG]
+    dt_g = n_g * dt
+    n_gyro = gyro_out.shape[0]
+    n_star = star_q.shape[0]
+    ig = istate[IS_IG]
+    js = istate[IS_JS]
+    have_est = istate[IS_HAVE] == 1 or knowledge == KNOWLEDGE_TRUTH
+
+    for k in range(k_start, k_end):
+        t = k * dt
+        w_B = y[4:7]
+        if increments:
+            # integrate the noise-free measured rate M ω_S + b over the step (trapezoid + coning)
+            _gyro_matrix(M0, M_amp, w_M, phase_M, t, Mt)
+            _matvec(C_SB_act, w_B, w_S)
+            _matvec(Mt, w_S, m_meas)
+            for i in range(3):
+                m_meas[i] += bias[i] + gm[i]
+            if k > 0:
+                phi[0] = 0.5 * (m_prev[0] + m_meas[0]) * dt + dt * dt / 12.0 * (m_prev[1] * m_meas[2] - m_prev[2] * m_meas[1])
+                phi[1] = 0.5 * (m_prev[1] + m_meas[1]) * dt + dt * dt / 12.0 * (m_prev[2] * m_meas[0] - m_prev[0] * m_meas[2])
+                phi[2] = 0.5 * (m_prev[2] + m_meas[2]) * dt + dt * dt / 12.0 * (m_prev[0] * m_meas[1] - m_prev[1] * m_meas[0])
+                qpropagate_inplace(acc_q, phi)
+            for i in range(3):
+                m_prev[i] = m_meas[i]
+
+        # orbit (star-tracker exclusion, gravity gradient)
+        orbit_position_unit(t, u0, n_orb, raan, inc, r_I)
+
+        if k % n_g == 0 and ig < n_gyro:
+            # ---- gyro sample: ω*_G = M ω_S + b + noise (eqs. 1, 3) ----
+            _gyro_matrix(M0, M_amp, w_M, phase_M, t, Mt)
+            if ig > 0:
+                for i in range(3):
+                    bias[i] += rw_steps[ig, i]
+                    gm[i] = gm_phi * gm[i] + gm_noise[ig, i]
+            for i in range(3):
+                bias_out[ig, i] = bias[i] + gm[i]
+                for j in range(3):
+                    M_out[ig, i * 3 + j] = Mt[i, j]
+            if increments:
+                if ig == 0:
+                    dth[0] = 0.0
+                    dth[1] = 0.0
+                    dth[2] = 0.0
+                else:
+                    a0 = acc_q[0]
+                    s = math.sqrt(acc_q[1] ** 2 + acc_q[2] ** 2 + acc_q[3] ** 2)
+                    kk = 2.0 * math.atan2(s, a0) / s if s > 1e-12 else 2.0
+                    for i in range(3):
+                        dth[i] = kk * acc_q[i + 1] + gyro_noise[ig, i]
+                acc_q[0] = 1.0
+                acc_q[1] = 0.0
+                acc_q[2] = 0.0
+                acc_q[3] = 0.0
+                for i in range(3):
+                    v = dth[i]
+                    if quant > 0.0:
+                        v += quant_res[i]
+                        qv = quant * math.floor(v / quant + 0.5)
+                        quant_res[i] = v - qv
+                        v = qv
+                    gyro_out[ig, i] = v
+            else:
+                _matvec(C_SB_act, w_B, w_S)
+                _matvec(Mt, w_S, m_meas)
+                for i in range(3):
+                    v = m_meas[i] + bias[i] + gm[i] + gyro_noise[ig, i]
+                    if quant > 0.0:
+                        v = quant * math.floor(v / quant + 0.5)
+                    if sat > 0.0:
+                        v = min(max(v, -sat), sat)
+                    gyro_out[ig, i] = v
+            for i in range(4):
+                truth_q[ig, i] = y[i]
+            for i in range(3):
+                truth_w[ig, i] = w_B[i]
+            # ---- onboard knowledge ----
+            if knowledge == KNOWLEDGE_SENSORS:
+                if increments:
+                    for i in range(3):
+                        tmp3[i] = gyro_out[ig, i] / dt_g - b_c[i]
+                else:
+                    for i in range(3):
+                        tmp3[i] = gyro_out[ig, i] - b_c[i]
+                _matvec(G2B, tmp3, w_est)
+                if ig > 0 and have_est:
+                    src = w_est if increments else w_est_prev  # increments cover (t-Δt, t]
+                    for i in range(3):
+                        phi[i] = src[i] * dt_g
+                    qpropagate_inplace(q_est, phi)
+                for i in range(3):
+                    w_est_prev[i] = w_est[i]
+
+        if k % n_s == 0 and js < n_star:
+            # ---- star tracker: q_IS = q_IB ⊗ q_BS_actual ⊗ exp(δξ) (eqs. 2, 4) ----
+            qmul_into(y[0:4], q_BS_act, q_IS)
+            qpropagate_inplace(q_IS, star_noise[js])
+            for i in range(4):
+                star_q[js, i] = q_IS[i]
+            # boresight in I and exclusions
+            bx = 2.0 * (q_IS[1] * q_IS[3] + q_IS[0] * q_IS[2])
+            by = 2.0 * (q_IS[2] * q_IS[3] - q_IS[0] * q_IS[1])
+            bz = 1.0 - 2.0 * (q_IS[1] * q_IS[1] + q_IS[2] * q_IS[2])
+            ok = True
+            if bx * sun_I[0] + by * sun_I[1] + bz * sun_I[2] > cos_sun_excl:
+                ok = False
+            if -(bx * r_I[0] + by * r_I[1] + bz * r_I[2]) > cos_earth_excl:
+                ok = False
+            if math.sqrt(w_B[0] ** 2 + w_B[1] ** 2 + w_B[2] ** 2) > max_rate:
+                ok = False
+            star_valid[js] = 1 if ok else 0
+            if ok and knowledge == KNOWLEDGE_SENSORS:
+                # q_IB = q_IS ⊗ conj(q_BS_nominal)
+                q_tmp[0] = q_BS_nom[0]
+                q_tmp[1] = -q_BS_nom[1]
+                q_tmp[2] = -q_BS_nom[2]
+                q_tmp[3] = -q_BS_nom[3]
+                qmul_into(star_q[js], q_tmp, q_est)
+                have_est = True
+            js += 1
+
+        if k % n_g == 0 and ig < n_gyro:
+            # ---- control: quaternion-feedback PD with feed-forward ----
+            seg = reference_eval(t, seg, s_t0, s_T, s_q0, s_axis, s_angle, s_rate, s_accel, q_IR, w_R, dw_R)
+            if knowledge == KNOWLEDGE_TRUTH:
+                for i in range(4):
+                    q_est[i] = y[i]
+                for i in range(3):
+                    w_est[i] = w_B[i]
+            # attitude error of the (estimated) body against the reference, resolved in B
+            qerror_into(q_IR, q_est, tmp3)
+            q_Rc[0] = q_IR[0]
+            q_Rc[1] = -q_IR[1]
+            q_Rc[2] = -q_IR[2]
+            q_Rc[3] = -q_IR[3]
+            qmul_into(q_Rc, q_est, q_RB)
+            rotate_inv_into(q_RB, w_R, w_RB)  # ω_R resolved in B
+            rotate_inv_into(q_RB, dw_R, dw_RB)
+            for i in range(3):
+                tmp3b[i] = w_est[i] - w_RB[i]
+            # H = I ω + W h (onboard: wheel tachometers are exact)
+            Hx = I_B[0, 0] * w_est[0] + I_B[0, 1] * w_est[1] + I_B[0, 2] * w_est[2]
+            Hy = I_B[1, 0] * w_est[0] + I_B[1, 1] * w_est[1] + I_B[1, 2] * w_est[2]
+            Hz = I_B[2, 0] * w_est[0] + I_B[2, 1] * w_est[1] + I_B[2, 2] * w_est[2]
+            for j in range(nw):
+                Hx += W[0, j] * y[7 + j]
+                Hy += W[1, j] * y[7 + j]
+                Hz += W[2, j] * y[7 + j]
+            for i in range(3):
+                T_c[i] = 0.0
+                for j in range(3):
+                    T_c[i] += -Kp[i, j] * tmp3[j] - Kd[i, j] * tmp3b[j] + I_B[i, j] * dw_RB[j]
+            T_c[0] += w_est[1] * Hz - w_est[2] * Hy
+            T_c[1] += w_est[2] * Hx - w_est[0] * Hz
+            T_c[2] += w_est[0] * Hy - w_est[1] * Hx
+            for i in range(4):
+                ref_q[ig, i] = q_IR[i]
+                est_q[ig, i] = q_est[i]
+            for i in range(3):
+                ref_w[ig, i] = w_RB[i]
+                est_w[ig, i] = w_est[i]
+                torque_out[ig, i] = T_c[i]
+            for j in range(nw):
+                h_out[ig, j] = y[7 + j]
+            ig += 1
+
+        if k >= n_steps:
+            break
+        # ---- external torque and wheels, held over the step ----
+        if gg_on:
+            rotate_inv_into(y[0:4], r_I, r_B)
+            gravity_gradient_into(r_B, I_B, n_orb, T_ext)
+        allocate_into(T_c, Wpinv, y[7:7 + nw], tau_max, h_max, tau)
+        rk4_step(y, dt, T_ext, tau, I_B, Ainv, W, delta, Kmode, Cmode, nw, nm, k1, k2, k3, k4, ytmp)
+    istate[IS_SEG] = seg
+    istate[IS_IG] = ig
+    istate[IS_JS] = js
+    istate[IS_HAVE] = 1 if have_est else 0
+    return ig, js
+
+
+def initial_float_state(b0, q_IB0):
+    """The persistent float state at ``t = 0``: bias ``b0``, estimate at ``q_IB0``."""
+    fs = np.zeros(FS_SIZE)
+    fs[FS_BIAS:FS_BIAS + 3] = b0
+    fs[FS_ACCQ] = 1.0
+    fs[FS_QEST:FS_QEST + 4] = q_IB0
+    return fs

@@ -1,0 +1,206 @@
+"""Run a scenario: draw the noise, run the closed-loop kernel in chunks, assemble the result.
+
+>>> from orbcal.scenario import load_scenario, build_params
+>>> result = simulate(build_params(load_scenario("paper")), seed=1)   # doctest: +SKIP
+"""
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from orbcal.attitude.quaternion import dcm_from_quat, sign_continuous
+from orbcal.guidance.segments import SegmentTable, build_segments
+from orbcal.scenario.builder import SimParams, manoeuvre_list
+from orbcal.sim.kernel import (
+    FS_GM, IS_SEG, KNOWLEDGE_SENSORS, KNOWLEDGE_TRUTH, initial_float_state, simulate_kernel,
+)
+from orbcal.telemetry.dataset import Dataset, GyroStream, SensorSpec, StarStream, Truth
+
+__all__ = ["SimResult", "simulate", "OnboardCorrection"]
+
+CHUNK_STEPS = 200_000
+
+
+@dataclass(frozen=True)
+class OnboardCorrection:
+    """What the onboard software applies to the raw gyro: ``ω_S = M⁻¹(ω*_G − b)``.
+
+    The default (``M = C_GS`` nominal, ``b = 0``) is the raw, uncalibrated gyro.
+    """
+
+    M: np.ndarray
+    b: np.ndarray
+
+    @classmethod
+    def raw(cls, params: SimParams):
+        return cls(params.C_GS, np.zeros(3))
+
+
+@dataclass
+class SimResult:
+    """Everything one simulation produced (SI). Gyro-rate arrays share ``t_gyro``."""
+
+    params: SimParams
+    seed: int
+    segments: SegmentTable
+    t_gyro: np.ndarray
+    gyro: np.ndarray  # (N, 3) rate (rad/s) or increments (rad)
+    t_star: np.ndarray
+    q_IS: np.ndarray  # (K, 4) measured
+    star_valid: np.ndarray  # (K,) 1/0
+    q_IB: np.ndarray  # (N, 4) truth
+    omega_B: np.ndarray  # (N, 3) truth
+    bias_G: np.ndarray  # (N, 3) true bias history
+    M_hist: np.ndarray  # (N, 9) true gyro matrix history (row-major)
+    q_IR: np.ndarray  # (N, 4) commanded
+    omega_R_B: np.ndarray  # (N, 3) commanded rate resolved in B
+    q_IB_est: np.ndarray  # (N, 4) onboard knowledge
+    omega_B_est: np.ndarray  # (N, 3)
+    torque_B: np.ndarray  # (N, 3) commanded torque
+    h_wheels: np.ndarray  # (N, n_wheels)
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def increments(self):
+        return self.params.increments
+
+    @property
+    def M_mean(self):
+        return self.M_hist.mean(axis=0).reshape(3, 3)
+
+    @property
+    def b_mean(self):
+        return self.bias_G.mean(axis=0)
+
+    def truth_values(self) -> dict:
+        """The contract's ``truth.json`` value keys from the mean ``M`` and ``b``."""
+        C_GS = self.params.C_GS
+        E = self.M_mean @ C_GS.T - np.eye(3)
+        return {
+            "gyro_bias": self.b_mean.tolist(),
+            "gyro_matrix": self.M_mean.tolist(),
+            "scale_factor_error": (-np.diag(E)).tolist(),
+            "misalignment": (E - np.diag(np.diag(E))).tolist(),
+            "method": "truth",
+            "q_BS_actual": self.params.q_BS_actual.tolist(),
+            "q_BG": self.params.q_BG.tolist(),
+            "q_BG_actual": self.params.q_BG_actual.tolist(),
+        }
+
+    def spec(self) -> dict:
+        p = self.params
+        return {"gyro_arw": p.arw, "gyro_rrw": p.rrw, "star_sigma": p.star_sigma.tolist()}
+
+    def to_dataset(self, *, with_truth=True) -> Dataset:
+        """The telemetry a user would bring (valid star samples only), in memory."""
+        ok = self.star_valid == 1
+        gyro = (GyroStream(t=self.t_gyro, dtheta_G=self.gyro) if self.increments
+                else GyroStream(t=self.t_gyro, omega_G=self.gyro))
+        tv = self.truth_values()
+        C_GS = self.params.C_GS
+        E = self.M_mean @ C_GS.T - np.eye(3)
+        truth = Truth(gyro_bias=self.b_mean, gyro_matrix=self.M_mean, scale_factor_error=-np.diag(E),
+                      misalignment=E - np.diag(np.diag(E)), q_BS_actual=self.params.q_BS_actual,
+                      t=self.t_gyro, q_IB=self.q_IB, omega_B=self.omega_B, raw=tv) if with_truth else None
+        p = self.params
+        return Dataset(gyro=gyro, star=StarStream(t=self.t_star[ok], q_IS=sign_continuous(self.q_IS[ok])),
+                       q_BG=p.q_BG, q_BS=p.q_BS,
+                       spec=SensorSpec(gyro_arw=p.arw, gyro_rrw=p.rrw, star_sigma=p.star_sigma.copy()),
+                       rejected_star_samples=int((~ok).sum()), truth=truth, source=f"simulate {p.scenario.name}")
+
+
+def _noise(params: SimParams, seed: int, n_gyro: int, n_star: int):
+    """All random inputs, from independent streams of one seed (``SeedSequence.spawn``)."""
+    streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5)]
+    dt_g = params.n_g * params.dt
+    s_white = params.arw * (math.sqrt(dt_g) if params.increments else 1.0 / math.sqrt(dt_g))
+    gyro_noise = streams[0].standard_normal((n_gyro, 3)) * s_white
+    rw_steps = streams[1].standard_normal((n_gyro, 3)) * params.rrw * math.sqrt(dt_g)
+    gm_phi = math.exp(-dt_g / params.bi_tau)
+    gm_noise = streams[1].standard_normal((n_gyro, 3)) * params.bi_sigma * math.sqrt(1 - gm_phi**2)
+    gm0 = streams[1].standard_normal(3) * params.bi_sigma
+    star_noise = streams[2].standard_normal((n_star, 3)) * params.star_sigma
+    if params.outlier_p > 0:
+        hit = streams[3].random(n_star) < params.outlier_p
+        d = streams[3].standard_normal((n_star, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        ang = streams[3].uniform(*params.outlier_range, n_star)
+        star_noise[hit] = d[hit] * ang[hit, None]
+    return gyro_noise, rw_steps, gm_phi, gm_noise, gm0, star_noise
+
+
+def simulate(params: SimParams, *, seed: int | None = None, duration: float | None = None,
+             knowledge: str | None = None, correction: OnboardCorrection | None = None,
+             progress=None) -> SimResult:
+    """Simulate the scenario of ``params``.
+
+    Parameters
+    ----------
+    seed : the noise seed (default: the scenario's ``simulation.seed``).
+    duration : s; repeat the manoeuvre sequence until this time (default: the scenario's
+        ``simulation.duration_s`` or the end of the sequence).
+    knowledge : ``"truth"`` or ``"sensors"`` (default: the scenario's ``control.knowledge``).
+    correction : the onboard gyro correction for ``"sensors"`` (default: raw gyro).
+    progress : callable ``(done_steps, total_steps)`` called between chunks.
+    """
+    sc = params.scenario
+    seed = sc.simulation.seed if seed is None else int(seed)
+    until = duration if duration is not None else sc.simulation.duration_s
+    segs = build_segments(manoeuvre_list(sc), params.q_IB0, until=until)
+    T = segs.t_end if until is None else float(until)
+    if T <= 0:
+        raise ValueError("nothing to simulate: no manoeuvres and no duration")
+    dt = params.dt
+    n_steps = int(round(T / dt))
+    n_gyro = n_steps // params.n_g + 1
+    n_star = n_steps // params.n_s + 1
+    nw = params.W.shape[1]
+    gyro_noise, rw_steps, gm_phi, gm_noise, gm0, star_noise = _noise(params, seed, n_gyro, n_star)
+    mode = {"truth": KNOWLEDGE_TRUTH, "sensors": KNOWLEDGE_SENSORS}[knowledge or sc.control.knowledge]
+    corr = correction or OnboardCorrection.raw(params)
+    C_BS = dcm_from_quat(params.q_BS)
+    G2B = C_BS @ np.linalg.inv(np.asarray(corr.M, float))
+    nm = params.delta.shape[0]
+    y = np.zeros(7 + nw + 2 * nm)
+    y[0:4] = params.q_IB0
+    y[4:7] = params.omega_B0
+    y[7:7 + nw] = params.h0
+    fs = initial_float_state(params.b0, params.q_IB0)
+    fs[FS_GM:FS_GM + 3] = gm0
+    istate = np.zeros(4, dtype=np.int64)
+    istate[IS_SEG] = 0
+    out = {
+        "gyro": np.zeros((n_gyro, 3)), "q_IB": np.zeros((n_gyro, 4)), "omega_B": np.zeros((n_gyro, 3)),
+        "bias": np.zeros((n_gyro, 3)), "M": np.zeros((n_gyro, 9)), "q_IR": np.zeros((n_gyro, 4)),
+        "w_R": np.zeros((n_gyro, 3)), "q_est": np.zeros((n_gyro, 4)), "w_est": np.zeros((n_gyro, 3)),
+        "torque": np.zeros((n_gyro, 3)), "h": np.zeros((n_gyro, nw)),
+        "star_q": np.zeros((n_star, 4)), "star_valid": np.zeros(n_star, dtype=np.int8),
+    }
+    p = params
+    k = 0
+    while k <= n_steps:
+        k_end = min(k + CHUNK_STEPS, n_steps + 1)
+        simulate_kernel(
+            dt, k, k_end, n_steps, y, fs, istate,
+            p.I_B, p.Ainv, p.W, p.Wpinv, p.delta, p.K_modes, p.C_modes, p.tau_max, p.h_max, p.gg_on,
+            p.u0, p.n_orb, p.raan, p.inc,
+            segs.t0, segs.T, segs.q0, segs.axis, segs.angle, segs.rate_max, segs.accel,
+            p.Kp, p.Kd, mode, G2B, np.asarray(corr.b, float), C_BS, p.q_BS,
+            p.n_g, p.M0, p.M_amp, p.w_M, p.phase_M, dcm_from_quat(p.q_BS_actual).T, p.b0,
+            gyro_noise, rw_steps, gm_phi, gm_noise, p.quant, p.sat, p.increments,
+            p.n_s, p.q_BS_actual, star_noise, p.sun_I, p.cos_sun_excl, p.cos_earth_excl, p.max_rate,
+            out["gyro"], out["q_IB"], out["omega_B"], out["bias"], out["M"], out["q_IR"], out["w_R"],
+            out["q_est"], out["w_est"], out["torque"], out["h"], out["star_q"], out["star_valid"],
+        )
+        k = k_end
+        if progress is not None:
+            progress(min(k, n_steps), n_steps)
+    t_gyro = np.arange(n_gyro) * (p.n_g * dt)
+    t_star = np.arange(n_star) * (p.n_s * dt)
+    return SimResult(
+        params=p, seed=seed, segments=segs, t_gyro=t_gyro, gyro=out["gyro"], t_star=t_star,
+        q_IS=out["star_q"], star_valid=out["star_valid"], q_IB=out["q_IB"], omega_B=out["omega_B"],
+        bias_G=out["bias"], M_hist=out["M"], q_IR=out["q_IR"], omega_R_B=out["w_R"],
+        q_IB_est=out["q_est"], omega_B_est=out["w_est"], torque_B=out["torque"], h_wheels=out["h"],
+    )
