@@ -1,0 +1,65 @@
+"""What every command shares: one-line errors with the contract's exit codes, progress."""
+
+import functools
+import os
+import sys
+from contextlib import contextmanager
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from orbcal.errors import OrbcalInputError
+
+__all__ = ["console", "err_console", "guarded", "progress_bar", "EXIT_BAD_INPUT", "EXIT_INTERNAL"]
+
+EXIT_BAD_INPUT = 2
+EXIT_INTERNAL = 1
+
+console = Console(highlight=False)
+err_console = Console(stderr=True, highlight=False)
+
+
+def guarded(fn):
+    """Run a command body: bad input -> one line on stderr and exit 2; a bug -> exit 1.
+
+    ``ORBCAL_DEBUG=1`` shows the traceback of an internal error.
+    """
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except OrbcalInputError as e:
+            err_console.print(f"orbcal: error: {e}", markup=False, soft_wrap=True)
+            raise typer.Exit(EXIT_BAD_INPUT) from None
+        except typer.Exit:
+            raise
+        except KeyboardInterrupt:
+            raise typer.Exit(130) from None
+        except Exception as e:  # noqa: BLE001 - the last line of defence
+            if os.environ.get("ORBCAL_DEBUG"):
+                raise
+            err_console.print(f"orbcal: internal error: {type(e).__name__}: {e} "
+                              "(set ORBCAL_DEBUG=1 for the traceback)", markup=False, soft_wrap=True)
+            raise typer.Exit(EXIT_INTERNAL) from None
+
+    return wrapper
+
+
+@contextmanager
+def progress_bar(description: str, enabled: bool = True):
+    """A rich progress bar; yields ``update(done, total)``. Quiet when stderr is no terminal
+    unless ``enabled`` is forced by the caller."""
+    if not enabled:
+        yield lambda done, total: None
+        return
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeElapsedColumn(), TimeRemainingColumn(), console=err_console,
+                  transient=not sys.stderr.isatty(), disable=not sys.stderr.isatty()) as prog:
+        task = prog.add_task(description, total=None)
+
+        def update(done, total):
+            prog.update(task, completed=done, total=total)
+
+        yield update

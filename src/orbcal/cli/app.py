@@ -1,0 +1,35 @@
+"""The ``orbcal`` command line (typer). One module a command; no mathematics here."""
+
+import typer
+
+from orbcal import __version__
+from orbcal.cli.simulate import simulate_command
+
+__all__ = ["app", "main"]
+
+app = typer.Typer(
+    name="orbcal",
+    help="In-flight calibration of a satellite's gyro unit against its star tracker.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _version(value: bool):
+    if value:
+        typer.echo(f"orbcal {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                        help="print the version and exit")):
+    """In-flight calibration of a satellite's gyro unit against its star tracker."""
+
+
+app.command("simulate")(simulate_command)
+
+
+def main():
+    app()
