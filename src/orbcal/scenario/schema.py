@@ -41,7 +41,7 @@ class Mode(_Strict):
 
 
 class Spacecraft(_Strict):
-    inertia_kg_m2: Mat3 | Vec3 = [10.0, 12.0, 8.0]
+    inertia_kg_m2: Mat3 | Vec3 = [[10.0, 0.0, 0.0], [0.0, 12.0, 0.0], [0.0, 0.0, 8.0]]
     q_IB0: Quat = [1.0, 0.0, 0.0, 0.0]
     omega_B0_rad_s: Vec3 = [0.0, 0.0, 0.0]
     modes: list[Mode] = []
