@@ -6,7 +6,9 @@ in, so a scenario and seed give identical output with or without the JIT.
 
 Timing: at each dynamics step ``k`` (``t_k = k dt``) the sensors due at ``t_k`` sample the
 state at ``t_k``; the controller runs at every gyro sample on the onboard knowledge of that
-instant (zero latency) and its torque is held until the next; then one RK4 step.
+instant (zero latency) and its torque is held until the next, as is the gravity-gradient
+torque (computed at the gyro samples: it changes on the orbit's time scale); the wheel
+limits are checked at every step; then one RK4 step.
 """
 
 import math
@@ -135,10 +137,16 @@ def simulate_kernel(
             for i in range(3):
                 m_prev[i] = m_meas[i]
 
-        # orbit (star-tracker exclusion, gravity gradient)
-        orbit_position_unit(t, u0, n_orb, raan, inc, r_I)
+        gyro_due = k % n_g == 0 and ig < n_gyro
+        star_due = k % n_s == 0 and js < n_star
+        if gyro_due or star_due:
+            # orbit position (star-tracker exclusion; gravity gradient held to the next sample)
+            orbit_position_unit(t, u0, n_orb, raan, inc, r_I)
+            if gg_on and gyro_due:
+                rotate_inv_into(y[0:4], r_I, r_B)
+                gravity_gradient_into(r_B, I_B, n_orb, T_ext)
 
-        if k % n_g == 0 and ig < n_gyro:
+        if gyro_due:
             # ---- gyro sample: ω*_G = M ω_S + b + noise (eqs. 1, 3) ----
             _gyro_matrix(M0, M_amp, w_M, phase_M, t, Mt)
             if ig > 0:
@@ -203,7 +211,7 @@ def simulate_kernel(
                 for i in range(3):
                     w_est_prev[i] = w_est[i]
 
-        if k % n_s == 0 and js < n_star:
+        if star_due:
             # ---- star tracker: q_IS = q_IB ⊗ q_BS_actual ⊗ exp(δξ) (eqs. 2, 4) ----
             qmul_into(y[0:4], q_BS_act, q_IS)
             qpropagate_inplace(q_IS, star_noise[js])
@@ -231,7 +239,7 @@ def simulate_kernel(
                 have_est = True
             js += 1
 
-        if k % n_g == 0 and ig < n_gyro:
+        if gyro_due:
             # ---- control: quaternion-feedback PD with feed-forward ----
             seg = reference_eval(t, seg, s_t0, s_T, s_q0, s_axis, s_angle, s_rate, s_accel, q_IR, w_R, dw_R)
             if knowledge == KNOWLEDGE_TRUTH:
@@ -278,10 +286,7 @@ def simulate_kernel(
 
         if k >= n_steps:
             break
-        # ---- external torque and wheels, held over the step ----
-        if gg_on:
-            rotate_inv_into(y[0:4], r_I, r_B)
-            gravity_gradient_into(r_B, I_B, n_orb, T_ext)
+        # ---- wheels (limits checked every step), external torque held ----
         allocate_into(T_c, Wpinv, y[7:7 + nw], tau_max, h_max, tau)
         rk4_step(y, dt, T_ext, tau, I_B, Ainv, W, delta, Kmode, Cmode, nw, nm, k1, k2, k3, k4, ytmp)
     istate[IS_SEG] = seg
