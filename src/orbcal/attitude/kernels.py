@@ -2,8 +2,8 @@
 
 Each takes 1-D float64 arrays (``q``: 4, ``v``: 3) and writes into ``out`` where a result
 is an array, so that the loops allocate nothing. Same convention as
-:mod:`orbcal.attitude.quaternion` (Hamilton, scalar first); ``tests/test_attitude.py``
-checks each against its vectorised twin.
+:mod:`orbcal.attitude.quaternion` (Hamilton, scalar first); ``tests/attitude/test_kernels.py``
+checks each against its vectorised twin, ``tests/attitude/test_jit_off.py`` with the JIT off.
 """
 
 import math
@@ -108,7 +108,7 @@ def qlog_into(q, out):
     if s < 1e-6:
         k = 2.0 / w * (1.0 - s * s / (3.0 * w * w))
     else:
-        k = 2.0 * math.atan2(s, min(w, 1.0)) / s
+        k = 2.0 * math.atan2(s, w) / s
     out[0] = k * x
     out[1] = k * y
     out[2] = k * z
@@ -130,7 +130,7 @@ def qerror_into(q_XR, q_XB, out):
     if s < 1e-6:
         k = 2.0 / w * (1.0 - s * s / (3.0 * w * w))
     else:
-        k = 2.0 * math.atan2(s, min(w, 1.0)) / s
+        k = 2.0 * math.atan2(s, w) / s
     out[0] = k * x
     out[1] = k * y
     out[2] = k * z

@@ -66,7 +66,7 @@ def qnormalize(q):
 
 def dcm_from_quat(q_XY):
     """Direction-cosine matrix ``C_XY`` of ``q_XY`` (``v_X = C_XY @ v_Y``), shape (..., 3, 3)."""
-    q = qnormalize(q_XY)
+    q = qnormalize(_as_quat(q_XY, "q_XY"))
     q0, q1, q2, q3 = np.moveaxis(q, -1, 0)
     C = np.empty(q.shape[:-1] + (3, 3))
     C[..., 0, 0] = 1 - 2 * (q2 * q2 + q3 * q3)
@@ -139,11 +139,15 @@ def quat_log(q):
     q = _as_quat(q)
     q = np.where(q[..., :1] < 0, -q, q)
     s = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
-    w = np.clip(q[..., :1], -1.0, 1.0)
+    w = q[..., :1]  # no clipping: atan2 needs none, and a clip made the result depend on |q|
     ang = 2.0 * np.arctan2(s, w)
     small = s < _SMALL
+    # Both branches are evaluated: feed each only its own values, or the series overflows
+    # (a RuntimeWarning) where q0 is tiny, i.e. near 180°.
+    w_small = np.where(small, w, 1.0)
+    s_small = np.where(small, s, 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        k = np.where(small, 2.0 / np.where(small, w, 1.0) * (1.0 - s * s / (3.0 * w * w)),
+        k = np.where(small, 2.0 / w_small * (1.0 - s_small * s_small / (3.0 * w_small * w_small)),
                      ang / np.where(small, 1.0, s))
     return k * q[..., 1:]
 
@@ -153,6 +157,8 @@ def attitude_error(q_XR, q_XB):
 
     Zero when the attitudes agree, whichever their signs; ``q_XB = q_XR ⊗ exp(δθ)``.
     """
+    q_XR = _as_quat(q_XR, "q_XR")
+    q_XB = _as_quat(q_XB, "q_XB")
     return quat_log(qmul(qconj(q_XR), q_XB))
 
 
@@ -191,6 +197,14 @@ def slerp_series(t_src, q_src, t):
     """
     t_src = np.asarray(t_src, dtype=float)
     t = np.asarray(t, dtype=float)
+    q_src = _as_quat(q_src, "q_src")
+    if t_src.ndim != 1 or len(t_src) == 0 or q_src.shape != t_src.shape + (4,):
+        raise ValueError(
+            f"Expected t_src of shape (N,) and q_src of shape (N, 4) with N >= 1, "
+            f"got {t_src.shape} and {q_src.shape}"
+        )
+    if len(t_src) == 1:  # one sample: hold it (there is nothing to interpolate)
+        return np.broadcast_to(qnormalize(q_src[0]), t.shape + (4,)).copy()
     q_src = sign_continuous(q_src)
     i = np.clip(np.searchsorted(t_src, t, side="right") - 1, 0, len(t_src) - 2)
     span = t_src[i + 1] - t_src[i]
