@@ -1,0 +1,239 @@
+"""The onboard attitude-and-bias filter on a telemetry dataset (``orbcal filter``).
+
+The gyro is corrected with a calibration (``ω_S = M⁻¹(ω*_G − b)``), rotated into the body
+frame with the nominal mounting (``ω_B = C_BS ω_S``), and fused with the star tracker
+(``q_IB = q_IS ⊗ conj(q_BS)``) by the MEKF of :mod:`orbcal.estimation.mekf`. The filter's
+bias state is the *residual* bias of the corrected gyro, in B. See ``docs/filter.md``.
+"""
+
+from pathlib import Path
+
+import numpy as np
+
+from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul, quat_exp, quat_log
+from orbcal.errors import DatasetError
+from orbcal.estimation.mekf import run_mekf
+
+__all__ = [
+    "filter_dataset", "write_filter_output", "FILTER_COLUMNS",
+    "DEFAULT_GATE", "DEFAULT_SIGMA_U", "DEFAULT_BIAS_SIGMA", "BIAS_SIGMA_FLOOR",
+]
+
+DEFAULT_GATE = 30.66  # χ²(3) exceeded with probability 1e-6: NIS above it is an outlier
+DEFAULT_SIGMA_U = 1e-8  # rad/s^1.5 (0.12 °/h/√h) when meta.json has no gyro_rrw
+DEFAULT_BIAS_SIGMA = 1e-3  # rad/s (≈ 200 °/h), prior σ of the bias without a calibration
+BIAS_SIGMA_FLOOR = 1e-7  # rad/s, lower bound on the prior σ of the residual bias
+STAR_SIGMA_FLOOR = 5e-7  # rad (0.1″), lower bound on an estimated star-tracker σ
+_MAD = 1.482602218505602  # σ of a normal distribution per median absolute deviation
+
+FILTER_COLUMNS = ("t", "q0", "q1", "q2", "q3", "wx", "wy", "wz", "bx", "by", "bz",
+                  "sig_thx", "sig_thy", "sig_thz", "sig_bx", "sig_by", "sig_bz")
+
+
+def _robust_sigma(x, axis=0):
+    """σ from the median absolute deviation (robust to outliers and steps)."""
+    med = np.median(x, axis=axis, keepdims=True)
+    return _MAD * np.median(np.abs(x - med), axis=axis)
+
+
+def _corrected_gyro(ds, calib):
+    """``(t, ω_B, M⁻¹, C_BS)``: the gyro corrected by the calibration, in B (rad/s)."""
+    t_g, omega_G = ds.gyro.rates()
+    t_g = np.asarray(t_g, dtype=float)
+    omega_G = np.asarray(omega_G, dtype=float)
+    if calib is None:
+        M, b_G = ds.C_GS, np.zeros(3)
+    else:
+        M, b_G = np.asarray(calib.M, float), np.asarray(calib.bias_G, float)
+        if M.shape != (3, 3) or b_G.shape != (3,):
+            raise ValueError(f"Expected calibration M (3, 3) and bias_G (3,), got {M.shape}, {b_G.shape}")
+    if not np.all(np.isfinite(M)) or abs(np.linalg.det(M)) < 1e-6:
+        raise ValueError("The calibration's gyro_matrix is not invertible")
+    M_inv = np.linalg.inv(M)
+    C_BS = dcm_from_quat(ds.q_BS)
+    omega_B = (omega_G - b_G) @ (C_BS @ M_inv).T  # ω_B = C_BS M⁻¹ (ω*_G − b)
+    return t_g, np.ascontiguousarray(omega_B), M_inv, C_BS
+
+
+def _estimate_sigma_v(t_g, omega_B):
+    """Angle random walk (rad/√s) from the sample-to-sample scatter of the rate.
+
+    For white rate noise of ``σ_v/√Δt`` per sample, consecutive differences have
+    ``σ = σ_v √(2/Δt)``; the MAD ignores manoeuvre steps. The largest axis is returned.
+    """
+    dt = float(np.median(np.diff(t_g)))
+    s = _robust_sigma(np.diff(omega_B, axis=0))
+    return float(np.max(s) * np.sqrt(dt / 2.0))
+
+
+def _star_residuals(t_g, omega_B, t_s, q_IS, C_BS):
+    """``r_j = log(conj(q_IS,j) ⊗ q_IS,j+1) − C_SB ∫ω_B dt`` (rad, S), shape (K−1, 3).
+
+    The consecutive star-tracker rotations against the gyro's: about ``n_{j+1} − n_j`` plus
+    the gyro noise and residual bias over the interval.
+    """
+    theta_B = np.zeros_like(omega_B)
+    theta_B[1:] = np.cumsum(0.5 * (omega_B[1:] + omega_B[:-1]) * np.diff(t_g)[:, None], axis=0)
+    theta_s = np.stack([np.interp(t_s, t_g, theta_B[:, i]) for i in range(3)], axis=-1)
+    d_gyro_S = np.diff(theta_s, axis=0) @ C_BS  # C_SB v = (v @ C_BS) row-wise
+    d_star_S = quat_log(qmul(qconj(q_IS[:-1]), q_IS[1:]))
+    return d_star_S - d_gyro_S
+
+
+def _estimate_star_sigma(r_S, dt_s, sigma_v, dt_g):
+    """Star-tracker σ per S axis (rad) from the residuals of :func:`_star_residuals`.
+
+    ``Var r = 2 σ_n² + σ_v² (Δt_s − min(Δt_s, Δt_g)/2)``: the second term is the noise of
+    the trapezoidal gyro integral over a star interval ``Δt_s`` (gyro interval ``Δt_g``).
+    """
+    use = dt_s <= 2.0 * np.median(dt_s)
+    dts = float(np.median(dt_s[use]))
+    var_gyro = sigma_v**2 * (dts - 0.5 * min(dts, dt_g))
+    s2 = _robust_sigma(r_S[use]) ** 2 - var_gyro
+    return np.sqrt(np.maximum(0.5 * s2, STAR_SIGMA_FLOOR**2))
+
+
+def _pick_init(r_S, dt_s, star_sigma, sigma_v, n_try=20):
+    """Index of the first star sample consistent with its next two (so not an outlier)."""
+    n = min(n_try, len(r_S) - 1)
+    if n < 1:
+        return 0
+    r = r_S[: n + 1] - np.median(r_S[: n + 1], axis=0)  # a raw bias is common to all
+    thr = 6.0 * np.sqrt(2.0 * np.max(star_sigma) ** 2 + sigma_v**2 * dt_s[: n + 1]) + 1e-6
+    good = np.linalg.norm(r, axis=1) < thr
+    for j in range(n):
+        if good[j] and good[j + 1]:
+            return j
+    return 0
+
+
+def filter_dataset(ds, calib=None, *, sigma_v=None, sigma_u=None, gate=DEFAULT_GATE):
+    """Run the onboard MEKF on a dataset with a calibration applied.
+
+    Parameters
+    ----------
+    ds : orbcal.telemetry.dataset.Dataset
+        Rate or increment gyro (increments are used as the mean rate of each interval,
+        ``ds.gyro.rates()``) and star-tracker attitudes ``q_IS``; ``ds.star_latency_s``
+        is subtracted from the star time tags.
+    calib : orbcal.calibration.result.CalibrationResult or None
+        ``b`` and ``M`` to correct the gyro; None uses the nominal ``M = C_GS``, ``b = 0``.
+    sigma_v : float, optional
+        Angle random walk in the filter (rad/√s). Default: ``spec.gyro_arw ‖M⁻¹‖₂``, or,
+        without a spec, estimated from the rate's sample-to-sample scatter.
+    sigma_u : float, optional
+        Rate random walk (rad/s^1.5). Default: ``spec.gyro_rrw ‖M⁻¹‖₂`` or
+        :data:`DEFAULT_SIGMA_U`.
+    gate : float, optional
+        NIS threshold for star samples (:data:`DEFAULT_GATE`; 0 disables).
+
+    Returns
+    -------
+    dict
+        At the N gyro times from the initialisation on: ``t`` (N,) s; ``q_IB`` (N, 4);
+        ``omega_B`` (N, 3) rad/s, the corrected gyro minus the estimated residual bias;
+        ``b_B`` (N, 3) rad/s, the residual bias in B; ``sigma_theta_B`` (N, 3) rad;
+        ``sigma_b_B`` (N, 3) rad/s. Per star sample: ``t_star`` (K,) s (latency removed),
+        ``nis`` (K,) (NaN: not processed), ``accepted`` (K,) bool. And the settings used:
+        ``sigma_v``, ``sigma_u``, ``star_sigma_S`` (3,) rad, ``gate``, ``i_star_init``,
+        and ``rejected_star_samples`` (stars in the gyro span that were not used).
+
+    Notes
+    -----
+    Initialisation: the first star sample that agrees with its next two (through the
+    gyro) gives ``q_IB`` with ``P_θθ = R_B``; the bias starts at zero with the prior σ of
+    the calibration's ``b`` (floored at :data:`BIAS_SIGMA_FLOOR`), or
+    :data:`DEFAULT_BIAS_SIGMA` without a calibration. Without ``spec.star_sigma`` the
+    star-tracker σ per axis of S is estimated from the star-to-star rotations against
+    the gyro's.
+    """
+    t_g, omega_B, M_inv, C_BS = _corrected_gyro(ds, calib)
+    if len(t_g) < 2:
+        raise DatasetError(f"{ds.source or 'dataset'}: fewer than 2 gyro samples")
+    t_s = np.asarray(ds.star.t, dtype=float) - float(ds.star_latency_s)
+    q_IS = np.asarray(ds.star.q_IS, dtype=float)
+    in_span = np.flatnonzero((t_s >= t_g[0]) & (t_s <= t_g[-1]))
+    if len(in_span) == 0:
+        raise DatasetError(f"{ds.source or 'dataset'}: no star sample inside the gyro time span")
+    gain = float(np.linalg.norm(M_inv, 2))
+    spec = ds.spec
+    if sigma_v is None:
+        sigma_v = (spec.gyro_arw * gain if spec.gyro_arw is not None
+                   else _estimate_sigma_v(t_g, omega_B))
+    if sigma_u is None:
+        sigma_u = spec.gyro_rrw * gain if spec.gyro_rrw is not None else DEFAULT_SIGMA_U
+    sigma_v, sigma_u = float(sigma_v), float(sigma_u)
+
+    i0, i1 = in_span[0], in_span[-1] + 1
+    r_S = _star_residuals(t_g, omega_B, t_s[i0:i1], q_IS[i0:i1], C_BS)
+    dt_s = np.diff(t_s[i0:i1])
+    if spec.star_sigma is not None:
+        star_sigma = np.asarray(spec.star_sigma, dtype=float).reshape(3)
+    elif len(r_S) >= 3:
+        star_sigma = _estimate_star_sigma(r_S, dt_s, sigma_v, float(np.median(np.diff(t_g))))
+    else:
+        raise DatasetError(f"{ds.source or 'dataset'}: no star_sigma in meta.json and too few "
+                           "star samples to estimate it")
+    R_B = C_BS @ np.diag(star_sigma**2) @ C_BS.T  # R_B = C_BS diag(σ²) C_SB
+
+    j0 = i0 + _pick_init(r_S, dt_s, star_sigma, sigma_v)
+    k0 = int(np.searchsorted(t_g, t_s[j0], side="right") - 1)
+    q_IB_meas = qmul(q_IS, qconj(ds.q_BS))  # q_IB = q_IS ⊗ q_SB
+    # back from the star time to the gyro time k0 with the gyro's rate
+    q0 = qmul(q_IB_meas[j0], quat_exp(-omega_B[k0] * (t_s[j0] - t_g[k0])))
+    P0 = np.zeros((6, 6))
+    P0[:3, :3] = R_B
+    if calib is None:
+        P0[3:, 3:] = DEFAULT_BIAS_SIGMA**2 * np.eye(3)
+    else:
+        T = C_BS @ M_inv  # residual bias in B = C_BS M⁻¹ δb_G
+        P0[3:, 3:] = T @ np.asarray(calib.covariance, float)[:3, :3] @ T.T
+        P0[3:, 3:] += BIAS_SIGMA_FLOOR**2 * np.eye(3)
+
+    m = len(t_s)
+    use = np.arange(j0 + 1, m)
+    K = len(use)
+    q_o, b_o, sig_o, nis_u, acc_u, _ = run_mekf(
+        np.ascontiguousarray(t_g[k0:]), np.ascontiguousarray(omega_B[k0:]),
+        np.ascontiguousarray(t_s[use]), np.ascontiguousarray(q_IB_meas[use]),
+        np.ascontiguousarray(np.broadcast_to(R_B, (K, 3, 3))),
+        sigma_v, sigma_u, np.ascontiguousarray(q0), np.zeros(3), P0, float(gate), True)
+    nis = np.full(m, np.nan)
+    accepted = np.zeros(m, dtype=bool)
+    nis[use] = nis_u
+    accepted[use] = acc_u
+    accepted[j0] = True  # used to initialise
+    in_mask = np.zeros(m, dtype=bool)
+    in_mask[in_span] = True
+    return {
+        "t": t_g[k0:].copy(),
+        "q_IB": q_o,
+        "omega_B": omega_B[k0:] - b_o,
+        "b_B": b_o,
+        "sigma_theta_B": sig_o[:, :3].copy(),
+        "sigma_b_B": sig_o[:, 3:].copy(),
+        "t_star": t_s,
+        "nis": nis,
+        "accepted": accepted,
+        "rejected_star_samples": int(np.count_nonzero(in_mask & ~accepted)),
+        "sigma_v": sigma_v,
+        "sigma_u": sigma_u,
+        "star_sigma_S": star_sigma,
+        "gate": float(gate),
+        "i_star_init": int(j0),
+    }
+
+
+def write_filter_output(result, out_dir):
+    """Write ``out_dir/filter.csv`` (columns :data:`FILTER_COLUMNS`, SI) and return its path."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cols = np.column_stack([result["t"], result["q_IB"], result["omega_B"], result["b_B"],
+                            result["sigma_theta_B"], result["sigma_b_B"]])
+    table = pa.table({name: cols[:, i] for i, name in enumerate(FILTER_COLUMNS)})
+    path = out / "filter.csv"
+    pacsv.write_csv(table, path)
+    return path
