@@ -86,7 +86,7 @@ class Orbit(_Strict):
 class Control(_Strict):
     natural_frequency_rad_s: Pos = 0.4
     damping_ratio: Pos = 0.9
-    knowledge: Literal["truth", "sensors"] = "truth"
+    knowledge: Literal["truth", "sensors", "kalman"] = "truth"
 
 
 class Thermal(_Strict):

@@ -20,12 +20,14 @@ from orbcal.attitude.kernels import qerror_into, qmul_into, qpropagate_inplace, 
 from orbcal.dynamics.orbit import gravity_gradient_into, orbit_position_unit
 from orbcal.dynamics.rigid_flex import rk4_step
 from orbcal.dynamics.wheels import allocate_into
+from orbcal.estimation.mekf import mekf_propagate, mekf_update
 from orbcal.guidance.segments import reference_eval
 
-__all__ = ["simulate_kernel", "initial_float_state", "KNOWLEDGE_TRUTH", "KNOWLEDGE_SENSORS", "FS_SIZE"]
+__all__ = ["simulate_kernel", "initial_float_state", "KNOWLEDGE_TRUTH", "KNOWLEDGE_SENSORS", "KNOWLEDGE_KALMAN", "FS_SIZE"]
 
 KNOWLEDGE_TRUTH = 0
-KNOWLEDGE_SENSORS = 1
+KNOWLEDGE_SENSORS = 1  # star tracker, propagated with the (corrected) gyro between samples
+KNOWLEDGE_KALMAN = 2  # the onboard MEKF (attitude + residual bias) on the corrected gyro
 
 
 @jit
@@ -59,6 +61,8 @@ def simulate_kernel(
     s_t0, s_T, s_q0, s_axis, s_angle, s_rate, s_accel,
     # control
     Kp, Kd, knowledge, G2B, b_c, C_BS_nom, q_BS_nom,
+    # onboard Kalman filter (knowledge 2): state carried between chunks
+    P_f, b_f, f_work, f_sigma_v, f_sigma_u, f_R_B, f_gate, f_nis, f_rate_gain, I_inv,
     # gyro
     n_g, M0, M_amp, w_M, phase_M, C_SB_act, b0, gyro_noise, rw_steps, gm_phi, gm_noise,
     quant, sat, increments,
@@ -210,6 +214,39 @@ def simulate_kernel(
                     qpropagate_inplace(q_est, phi)
                 for i in range(3):
                     w_est_prev[i] = w_est[i]
+            elif knowledge == KNOWLEDGE_KALMAN:
+                if increments:
+                    for i in range(3):
+                        tmp3[i] = gyro_out[ig, i] / dt_g - b_c[i]
+                else:
+                    for i in range(3):
+                        tmp3[i] = gyro_out[ig, i] - b_c[i]
+                _matvec(G2B, tmp3, m_meas)  # the corrected gyro rate in B
+                if ig > 0 and have_est:
+                    src = m_meas if increments else w_est_prev
+                    mekf_propagate(q_est, b_f, P_f, src, dt_g, f_sigma_v, f_sigma_u, f_work)
+                for i in range(3):
+                    w_est_prev[i] = m_meas[i]
+                if ig == 0 or f_rate_gain >= 1.0:
+                    for i in range(3):
+                        w_est[i] = m_meas[i] - b_f[i]
+                else:
+                    # rate filter: predict with the torque model I ω̇ = T_c − ω × H (the torque
+                    # held since the last sample), correct with the calibrated gyro
+                    Hx = I_B[0, 0] * w_est[0] + I_B[0, 1] * w_est[1] + I_B[0, 2] * w_est[2]
+                    Hy = I_B[1, 0] * w_est[0] + I_B[1, 1] * w_est[1] + I_B[1, 2] * w_est[2]
+                    Hz = I_B[2, 0] * w_est[0] + I_B[2, 1] * w_est[1] + I_B[2, 2] * w_est[2]
+                    for j in range(nw):
+                        Hx += W[0, j] * y[7 + j]
+                        Hy += W[1, j] * y[7 + j]
+                        Hz += W[2, j] * y[7 + j]
+                    tmp3b[0] = T_c[0] - (w_est[1] * Hz - w_est[2] * Hy)
+                    tmp3b[1] = T_c[1] - (w_est[2] * Hx - w_est[0] * Hz)
+                    tmp3b[2] = T_c[2] - (w_est[0] * Hy - w_est[1] * Hx)
+                    _matvec(I_inv, tmp3b, tmp3)
+                    for i in range(3):
+                        wp = w_est[i] + dt_g * tmp3[i]
+                        w_est[i] = wp + f_rate_gain * (m_meas[i] - b_f[i] - wp)
 
         if star_due:
             # ---- star tracker: q_IS = q_IB ⊗ q_BS_actual ⊗ exp(δξ) (eqs. 2, 4) ----
@@ -237,6 +274,23 @@ def simulate_kernel(
                 q_tmp[3] = -q_BS_nom[3]
                 qmul_into(star_q[js], q_tmp, q_est)
                 have_est = True
+            elif ok and knowledge == KNOWLEDGE_KALMAN:
+                q_tmp[0] = q_BS_nom[0]
+                q_tmp[1] = -q_BS_nom[1]
+                q_tmp[2] = -q_BS_nom[2]
+                q_tmp[3] = -q_BS_nom[3]
+                qmul_into(star_q[js], q_tmp, q_IS)  # the measured q_IB
+                if have_est:
+                    for i in range(3):
+                        tmp3[i] = b_f[i]
+                    accepted, nis = mekf_update(q_est, b_f, P_f, q_IS, f_R_B, f_gate, f_work)
+                    f_nis[js] = nis if accepted else -nis
+                    for i in range(3):
+                        w_est[i] -= b_f[i] - tmp3[i]  # the rate follows the new bias estimate
+                else:  # the first fix initialises the filter
+                    for i in range(4):
+                        q_est[i] = q_IS[i]
+                    have_est = True
             js += 1
 
         if gyro_due:

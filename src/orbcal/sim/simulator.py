@@ -12,8 +12,10 @@ import numpy as np
 from orbcal.attitude.quaternion import dcm_from_quat, sign_continuous
 from orbcal.guidance.segments import SegmentTable, build_segments
 from orbcal.scenario.builder import SimParams, manoeuvre_list
+from orbcal.estimation.mekf import WORK_SHAPE
 from orbcal.sim.kernel import (
-    FS_GM, IS_SEG, KNOWLEDGE_SENSORS, KNOWLEDGE_TRUTH, initial_float_state, simulate_kernel,
+    FS_GM, IS_SEG, KNOWLEDGE_KALMAN, KNOWLEDGE_SENSORS, KNOWLEDGE_TRUTH, initial_float_state,
+    simulate_kernel,
 )
 from orbcal.telemetry.dataset import Dataset, GyroStream, SensorSpec, StarStream, Truth
 
@@ -24,13 +26,22 @@ CHUNK_STEPS = 200_000
 
 @dataclass(frozen=True)
 class OnboardCorrection:
-    """What the onboard software applies to the raw gyro: ``ω_S = M⁻¹(ω*_G − b)``.
+    """What the onboard software applies to the raw gyro: ``ω_S = M⁻¹(ω*_G − b)``, and the
+    tuning of its Kalman filter (``knowledge="kalman"``).
 
-    The default (``M = C_GS`` nominal, ``b = 0``) is the raw, uncalibrated gyro.
+    The default (``M = C_GS`` nominal, ``b = 0``) is the raw, uncalibrated gyro. The filter's
+    noise defaults to the scenario's sensor specs; ``bias_sigma0`` (rad/s) is its prior on the
+    residual bias, ``gate`` its χ²(3) innovation gate (0: none).
     """
 
     M: np.ndarray
     b: np.ndarray
+    sigma_v: float | None = None
+    sigma_u: float | None = None
+    bias_sigma0: float = 1e-4
+    attitude_sigma0: float = 1e-3
+    gate: float = 16.27  # χ²(3) at 0.999
+    rate_gain: float = 0.01  # rate filter: weight of the gyro against the torque model (1: gyro only)
 
     @classmethod
     def raw(cls, params: SimParams):
@@ -140,8 +151,10 @@ def simulate(params: SimParams, *, seed: int | None = None, duration: float | No
     seed : the noise seed (default: the scenario's ``simulation.seed``).
     duration : s; repeat the manoeuvre sequence until this time (default: the scenario's
         ``simulation.duration_s`` or the end of the sequence).
-    knowledge : ``"truth"`` or ``"sensors"`` (default: the scenario's ``control.knowledge``).
-    correction : the onboard gyro correction for ``"sensors"`` (default: raw gyro).
+    knowledge : ``"truth"``, ``"sensors"`` or ``"kalman"`` (default: the scenario's
+        ``control.knowledge``).
+    correction : the onboard gyro correction and filter tuning for ``"sensors"`` and
+        ``"kalman"`` (default: the raw gyro).
     progress : callable ``(done_steps, total_steps)`` called between chunks.
     """
     sc = params.scenario
@@ -157,7 +170,8 @@ def simulate(params: SimParams, *, seed: int | None = None, duration: float | No
     n_star = n_steps // params.n_s + 1
     nw = params.W.shape[1]
     gyro_noise, rw_steps, gm_phi, gm_noise, gm0, star_noise = _noise(params, seed, n_gyro, n_star)
-    mode = {"truth": KNOWLEDGE_TRUTH, "sensors": KNOWLEDGE_SENSORS}[knowledge or sc.control.knowledge]
+    mode = {"truth": KNOWLEDGE_TRUTH, "sensors": KNOWLEDGE_SENSORS,
+            "kalman": KNOWLEDGE_KALMAN}[knowledge or sc.control.knowledge]
     corr = correction or OnboardCorrection.raw(params)
     C_BS = dcm_from_quat(params.q_BS)
     G2B = C_BS @ np.linalg.inv(np.asarray(corr.M, float))
@@ -170,6 +184,16 @@ def simulate(params: SimParams, *, seed: int | None = None, duration: float | No
     fs[FS_GM:FS_GM + 3] = gm0
     istate = np.zeros(4, dtype=np.int64)
     istate[IS_SEG] = 0
+    # the onboard filter: state, tuning, and its NIS record (negative: gated out)
+    P_f = np.diag([corr.attitude_sigma0**2] * 3 + [corr.bias_sigma0**2] * 3)
+    b_f = np.zeros(3)
+    f_work = np.zeros(WORK_SHAPE)
+    # the white noise in B after the correction: M⁻¹ scales it by about 1
+    f_sigma_v = params.arw if corr.sigma_v is None else corr.sigma_v
+    f_sigma_u = max(params.rrw, params.bi_sigma * math.sqrt(2.0 / params.bi_tau)) if corr.sigma_u is None \
+        else corr.sigma_u
+    R_B = C_BS @ np.diag(params.star_sigma**2) @ C_BS.T
+    f_nis = np.zeros(n_star)
     out = {
         "gyro": np.zeros((n_gyro, 3)), "q_IB": np.zeros((n_gyro, 4)), "omega_B": np.zeros((n_gyro, 3)),
         "bias": np.zeros((n_gyro, 3)), "M": np.zeros((n_gyro, 9)), "q_IR": np.zeros((n_gyro, 4)),
@@ -187,6 +211,7 @@ def simulate(params: SimParams, *, seed: int | None = None, duration: float | No
             p.u0, p.n_orb, p.raan, p.inc,
             segs.t0, segs.T, segs.q0, segs.axis, segs.angle, segs.rate_max, segs.accel,
             p.Kp, p.Kd, mode, G2B, np.asarray(corr.b, float), C_BS, p.q_BS,
+            P_f, b_f, f_work, f_sigma_v, f_sigma_u, R_B, corr.gate, f_nis, corr.rate_gain, np.linalg.inv(p.I_B),
             p.n_g, p.M0, p.M_amp, p.w_M, p.phase_M, dcm_from_quat(p.q_BS_actual).T, p.b0,
             gyro_noise, rw_steps, gm_phi, gm_noise, p.quant, p.sat, p.increments,
             p.n_s, p.q_BS_actual, star_noise, p.sun_I, p.cos_sun_excl, p.cos_earth_excl, p.max_rate,
@@ -203,4 +228,5 @@ def simulate(params: SimParams, *, seed: int | None = None, duration: float | No
         q_IS=out["star_q"], star_valid=out["star_valid"], q_IB=out["q_IB"], omega_B=out["omega_B"],
         bias_G=out["bias"], M_hist=out["M"], q_IR=out["q_IR"], omega_R_B=out["w_R"],
         q_IB_est=out["q_est"], omega_B_est=out["w_est"], torque_B=out["torque"], h_wheels=out["h"],
+        extra={"filter_nis": f_nis, "filter_P": P_f, "filter_b": b_f} if mode == KNOWLEDGE_KALMAN else {},
     )
