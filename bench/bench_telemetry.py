@@ -1,0 +1,63 @@
+"""Write and read time of a 24-hour synthetic dataset, CSV and Parquet (not a test).
+
+Gyro 10 Hz (864,000 rows), star tracker 5 Hz (432,000 rows), truth 10 Hz with 20 columns
+(t, q0..q3, wx..wz, bx..bz, m00..m22 less three). Run: ``.venv/bin/python bench/bench_telemetry.py``.
+"""
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from orbcal.telemetry.reader import read_dataset
+from orbcal.telemetry.writer import write_dataset
+
+
+def synthetic_day(seed: int = 0) -> dict:
+    """Arrays for ``write_dataset``: a slow tumble with noise (values only need realistic digits)."""
+    rng = np.random.default_rng(seed)
+    t_g = np.arange(1, 864_001) * 0.1
+    t_s = np.arange(432_000) * 0.2
+    omega = 1e-3 * np.sin(np.outer(t_g, [1e-3, 2e-3, 3e-3])) + 1e-5 * rng.standard_normal((len(t_g), 3))
+    ang = 1e-3 * t_s
+    q = np.column_stack([np.cos(ang / 2), np.sin(ang / 2), 0.0 * ang, 0.0 * ang])
+    q += 1e-5 * rng.standard_normal(q.shape)
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[::7] *= -1.0
+    truth_table = {"t": t_g}
+    for name in ("q0", "q1", "q2", "q3", "wx", "wy", "wz", "bx", "by", "bz",
+                 "m00", "m01", "m02", "m10", "m11", "m12", "m20", "m21", "m22"):
+        truth_table[name] = rng.standard_normal(len(t_g))
+    truth = {"gyro_bias": [1e-4, 2e-4, 3e-4], "gyro_matrix": np.eye(3).tolist(),
+             "scale_factor_error": [0.0, 0.0, 0.0], "misalignment": np.zeros((3, 3)).tolist(),
+             "q_BS_actual": [1.0, 0.0, 0.0, 0.0], "q_BG": [1.0, 0.0, 0.0, 0.0], "method": "truth"}
+    meta = {"q_BG": [1.0, 0.0, 0.0, 0.0], "q_BS": [1.0, 0.0, 0.0, 0.0], "gyro_arw": 4e-5,
+            "star_sigma": [3e-5, 3e-5, 2e-4]}
+    return dict(gyro_t=t_g, omega_G=omega, star_t=t_s, q_IS=q, meta=meta, truth=truth,
+                truth_table=truth_table)
+
+
+def main() -> int:
+    arrays = synthetic_day()
+    with tempfile.TemporaryDirectory() as tmp:
+        for fmt in ("csv", "parquet"):
+            folder = Path(tmp) / fmt
+            t0 = time.perf_counter()
+            write_dataset(folder, fmt=fmt, **arrays)
+            t_write = time.perf_counter() - t0
+            size = sum(p.stat().st_size for p in folder.iterdir()) / 1e6
+            t0 = time.perf_counter()
+            read_dataset(folder, load_truth=False)
+            t_read = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            read_dataset(folder)
+            t_read_truth = time.perf_counter() - t0
+            print(f"{fmt:8s} write {t_write:6.2f} s   read {t_read:6.2f} s   read with truth "
+                  f"{t_read_truth:6.2f} s   ({size:.0f} MB)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

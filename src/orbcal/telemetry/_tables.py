@@ -1,0 +1,191 @@
+"""Tables of numbers from dataset files: the per-format registry and the checks all formats share.
+
+A *table format* (CSV, Parquet, later CCSDS AEM ...) is a :class:`TableFormat`: a file
+suffix, a reader ``read(path, spec) -> RawTable`` and optionally a writer
+``write(path, columns)``. Registering one with :func:`register_table_format` is all it
+takes for :func:`orbcal.telemetry.reader.read_dataset` to find and read ``<kind><suffix>``.
+
+A reader's duties (so that the stream checks downstream are format-free):
+
+- raise :class:`~orbcal.errors.DatasetError` for a missing column, an empty or header-only
+  file, bytes that are not of its format, a column of the wrong type, and a text cell or
+  truncated line in a row that is not marked ``valid = 0``; every message one line,
+  starting with the file name and naming the line, row, column or key;
+- return every requested column as float64 (NaN where a cell is empty, anything in rows
+  marked ``valid = 0``) and the mask of rows marked ``valid = 0``.
+"""
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from orbcal.errors import DatasetError
+
+__all__ = [
+    "TableSpec", "RawTable", "TableFormat", "register_table_format", "table_formats",
+    "table_format", "find_table", "valid_mask", "format_value", "format_cell", "VALID",
+]
+
+VALID = "valid"
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    """What one dataset file must hold.
+
+    Attributes
+    ----------
+    kind : str
+        The file stem: ``"gyro"``, ``"star"`` or ``"truth"``.
+    select : callable ``(names, file_name) -> list[str]``
+        From the column names of the file to the numeric columns to load; raises
+        :class:`DatasetError` naming a missing column.
+    has_valid : bool
+        Whether a ``valid`` column (1/0) marks rows to ignore; it is then loaded too.
+    """
+
+    kind: str
+    select: Callable[[Sequence[str], str], list[str]]
+    has_valid: bool = True
+
+    def columns(self, names: Sequence[str], file_name: str) -> list[str]:
+        """The columns to load from a file with these ``names`` (``valid`` last, if any)."""
+        cols = list(self.select(names, file_name))
+        if self.has_valid and VALID in names and VALID not in cols:
+            cols.append(VALID)
+        for c in cols:
+            if list(names).count(c) > 1:
+                raise DatasetError(f"{file_name}: column {c!r} appears more than once")
+        return cols
+
+
+@dataclass(frozen=True)
+class RawTable:
+    """The numbers of one file, before the stream checks.
+
+    Attributes
+    ----------
+    name : str
+        The file name, for messages (``"gyro.csv"``).
+    columns : dict of str to ndarray, shape (n,)
+        float64; NaN where a cell is empty; anything in rows marked ``valid = 0``.
+    invalid : ndarray of bool, shape (n,)
+        Rows marked ``valid = 0`` (all False without a ``valid`` column).
+    rows : ndarray of int, shape (n,)
+        The file position of each row, for messages: the 1-based line number for text
+        formats (header = line 1), the 1-based row number for Parquet.
+    row_word : str
+        ``"line"`` or ``"row"``.
+    """
+
+    name: str
+    columns: dict
+    invalid: np.ndarray
+    rows: np.ndarray
+    row_word: str = "line"
+
+    def __len__(self) -> int:
+        return len(self.invalid)
+
+    def where(self, i: int) -> str:
+        """``"gyro.csv line 18"`` for row index ``i``."""
+        return f"{self.name} {self.row_word} {int(self.rows[i])}"
+
+
+@dataclass(frozen=True)
+class TableFormat:
+    """A file format for dataset tables.
+
+    Attributes
+    ----------
+    suffix : str
+        ``".csv"``; the file of kind ``k`` is ``k + suffix``.
+    read : callable ``(path, spec) -> RawTable``
+    write : callable ``(path, columns) -> None`` or None
+        ``columns`` an ordered mapping name -> 1-D ndarray (float64, or int8 for ``valid``).
+    kinds : tuple of str or None
+        The file kinds this format serves (None: all).
+    """
+
+    suffix: str
+    read: Callable[[Path, TableSpec], RawTable]
+    write: Callable[[Path, Mapping[str, np.ndarray]], None] | None = None
+    kinds: tuple | None = None
+
+    def serves(self, kind: str) -> bool:
+        return self.kinds is None or kind in self.kinds
+
+
+_FORMATS: dict[str, TableFormat] = {}
+
+
+def register_table_format(fmt: TableFormat) -> None:
+    """Add (or replace) the format of ``fmt.suffix``."""
+    _FORMATS[fmt.suffix] = fmt
+
+
+def _load_builtin() -> None:
+    if ".csv" not in _FORMATS or ".parquet" not in _FORMATS:
+        from orbcal.telemetry import _csv, _parquet  # noqa: F401  (they register themselves)
+
+
+def table_formats() -> tuple[TableFormat, ...]:
+    """The registered formats, the built-in CSV and Parquet first."""
+    _load_builtin()
+    return tuple(_FORMATS.values())
+
+
+def table_format(name: str) -> TableFormat:
+    """The format named ``"csv"``, ``"parquet"``, ... (with or without the dot)."""
+    _load_builtin()
+    suffix = name if name.startswith(".") else "." + name
+    if suffix not in _FORMATS:
+        known = ", ".join(s.lstrip(".") for s in _FORMATS)
+        raise ValueError(f"unknown table format {name!r}; expected one of {known}")
+    return _FORMATS[suffix]
+
+
+def find_table(folder: Path, kind: str, *, required: bool = True) -> tuple[Path, TableFormat] | None:
+    """The file of ``kind`` in ``folder`` and its format; error if none (when required) or
+    if it exists in more than one format."""
+    found = [(folder / (kind + f.suffix), f) for f in table_formats() if f.serves(kind)]
+    names = [p.name for p, _ in found]
+    found = [(p, f) for p, f in found if p.is_file()]
+    if len(found) > 1:
+        both = " and ".join(p.name for p, _ in found)
+        raise DatasetError(f"{both}: both exist in {folder}; expected only one {kind} file")
+    if not found:
+        if required:
+            raise DatasetError(f"{names[0]}: missing file (expected {' or '.join(names)} in {folder})")
+        return None
+    return found[0]
+
+
+def format_value(x: float) -> str:
+    """A number as it would read in a message (shortest round-trip form)."""
+    x = float(x)
+    return repr(int(x)) if x.is_integer() and abs(x) < 1e16 else repr(x)
+
+
+def format_cell(text: str, limit: int = 40) -> str:
+    """A cell's text quoted for a message, shortened when long."""
+    text = text if len(text) <= limit else text[: limit - 3] + "..."
+    return repr(text)
+
+
+def valid_mask(values: np.ndarray, table_name: str, rows: np.ndarray, row_word: str) -> np.ndarray:
+    """Rows marked ``valid = 0`` from the float ``valid`` column; error on any other value.
+
+    ``values`` holds NaN for an empty cell; only 0 and 1 are allowed.
+    """
+    ok = (values == 0.0) | (values == 1.0)
+    if not ok.all():
+        i = int(np.flatnonzero(~ok)[0])
+        v = values[i]
+        shown = "empty or NaN" if np.isnan(v) else format_value(v)
+        raise DatasetError(
+            f"{table_name} {row_word} {int(rows[i])}: column 'valid' is {shown}, expected 0 or 1"
+        )
+    return values == 0.0
