@@ -161,6 +161,17 @@ class Manoeuvre(_Strict):
         return self
 
 
+class ClosedLoop(_Strict):
+    """The paper's slew-and-hold experiment (``orbcal demo``, :mod:`orbcal.sim.closed_loop`)."""
+
+    hold_before_s: Pos = 120.0
+    axis_B: Vec3 = [0.6, 0.8, 0.0]
+    angle_deg: Pos = 30.0
+    rate_deg_s: Pos = 1.0
+    accel_deg_s2: Pos = 0.1
+    hold_s: Pos = 300.0
+
+
 class Scenario(_Strict):
     name: str = "custom"
     description: str = ""
@@ -172,4 +183,5 @@ class Scenario(_Strict):
     gyro: Gyro = Gyro()
     star_tracker: StarTracker = StarTracker()
     manoeuvres: list[Manoeuvre] = []
+    closed_loop: ClosedLoop = ClosedLoop()
     calibration_plan: dict | None = None  # written by `orbcal plan`, informational

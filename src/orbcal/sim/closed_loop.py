@@ -1,0 +1,97 @@
+"""The paper's closed-loop experiment: slew and hold, without and with compensation.
+
+Flown twice on the same scenario and noise seed:
+
+- ``uncompensated``: the controller uses the raw gyro rate and the star-tracker attitude,
+  propagated with the raw gyro between star-tracker samples;
+- ``compensated``: the controller uses the onboard Kalman filter (MEKF, attitude and residual
+  bias, with a torque-model rate filter) fed with the calibrated gyro ``M⁻¹(ω* − b)``, the
+  calibration coming from a preceding calibration run (not from the truth).
+
+Metrics over the hold after the slew, truth against command. The pointing error is that of
+the body frame as the star tracker realises it (``q_IS,true ⊗ conj(q_BS nominal)``): the
+star tracker's own mounting error is invisible to any gyro-versus-star-tracker calibration,
+so it is left out of both runs alike (``pointing_error_abs_*`` keeps it in, for reference).
+Settling time: from the start of the hold until the pointing error's running RMS over the
+trailing 2 s first comes within twice its RMS over the second half of the hold (a noise
+floor, not a fixed tolerance: both runs are judged against their own steady state).
+"""
+
+import numpy as np
+
+from orbcal.attitude.quaternion import attitude_error, qconj, qmul
+from orbcal.calibration.result import CalibrationResult
+from orbcal.scenario.builder import SimParams, build_params
+from orbcal.sim.simulator import OnboardCorrection, SimResult, simulate
+
+__all__ = ["experiment_params", "run_closed_loop", "hold_metrics"]
+
+SETTLE_WINDOW_S = 2.0
+
+
+def experiment_params(params: SimParams) -> SimParams:
+    """The scenario's satellite flying its ``closed_loop`` slew-and-hold sequence."""
+    sc = params.scenario
+    cl = sc.closed_loop
+    seq = [
+        {"type": "hold", "duration_s": cl.hold_before_s, "label": "hold before the slew"},
+        {"type": "slew", "axis_B": cl.axis_B, "angle_deg": cl.angle_deg, "rate_deg_s": cl.rate_deg_s,
+         "accel_deg_s2": cl.accel_deg_s2, "hold_after_s": cl.hold_s, "label": "slew and hold"},
+    ]
+    from orbcal.scenario.schema import Scenario
+
+    data = sc.model_dump()
+    data["manoeuvres"] = seq
+    data["simulation"]["duration_s"] = None
+    return build_params(Scenario.model_validate(data))
+
+
+def hold_metrics(r: SimResult) -> dict:
+    """The contract's metrics over the final hold of a slew-and-hold run."""
+    p = r.params
+    t_hold = float(r.segments.t0[-1])
+    hold = r.t_gyro >= t_hold
+    offset = qmul(p.q_BS_actual, qconj(p.q_BS))  # the star tracker's realisation of B
+    e = np.linalg.norm(attitude_error(r.q_IR[hold], qmul(r.q_IB[hold], offset)), axis=1)
+    e_abs = np.linalg.norm(attitude_error(r.q_IR[hold], r.q_IB[hold]), axis=1)
+    we = np.linalg.norm(r.omega_B[hold] - r.omega_R_B[hold], axis=1)
+    t = r.t_gyro[hold]
+    late = t >= t_hold + 0.5 * (t[-1] - t_hold)
+    band = 2.0 * np.sqrt(np.mean(e[late] ** 2))
+    n_win = max(1, int(round(SETTLE_WINDOW_S * p.gyro_hz)))
+    c = np.concatenate([[0.0], np.cumsum(e**2)])
+    k = np.arange(e.size)
+    lo = np.maximum(0, k - n_win + 1)
+    run_rms = np.sqrt((c[k + 1] - c[lo]) / (k + 1 - lo))  # trailing window
+    inside = np.nonzero(run_rms <= band)[0]
+    settle = float(t[inside[0]] - t_hold) if inside.size else float(t[-1] - t_hold)
+    return {
+        "pointing_error_rms_rad": float(np.sqrt(np.mean(e**2))),
+        "pointing_error_max_rad": float(e.max()),
+        "rate_error_rms_rad_s": float(np.sqrt(np.mean(we**2))),
+        "settling_time_s": settle,
+        "pointing_error_abs_rms_rad": float(np.sqrt(np.mean(e_abs**2))),
+        "settling_band_rad": float(band),
+    }
+
+
+def run_closed_loop(params: SimParams, calibration: CalibrationResult, *, seed: int | None = None):
+    """Fly the experiment both ways; returns ``(closed_loop_dict, {"uncompensated": SimResult,
+    "compensated": SimResult})``. ``params`` is the calibration scenario's (its satellite)."""
+    exp = experiment_params(params)
+    raw = simulate(exp, seed=seed, knowledge="sensors", correction=OnboardCorrection.raw(exp))
+    corr = OnboardCorrection(M=np.asarray(calibration.M, float), b=np.asarray(calibration.bias_G, float))
+    comp = simulate(exp, seed=seed, knowledge="kalman", correction=corr)
+    mu, mc = hold_metrics(raw), hold_metrics(comp)
+    result = {
+        "uncompensated": mu,
+        "compensated": mc,
+        "improvement": {
+            "pointing": mu["pointing_error_rms_rad"] / mc["pointing_error_rms_rad"],
+            "rate": mu["rate_error_rms_rad_s"] / mc["rate_error_rms_rad_s"],
+        },
+        "calibration_method": calibration.method,
+        "seed": raw.seed,
+        "experiment": exp.scenario.closed_loop.model_dump(),
+    }
+    return result, {"uncompensated": raw, "compensated": comp}
