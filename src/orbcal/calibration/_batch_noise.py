@@ -1,0 +1,153 @@
+"""Noise levels from the data, for datasets whose ``meta.json`` does not state them.
+
+- Gyro angle random walk σ_v: from the second differences of the rate samples (or of the
+  increments' mean rates). White rate noise of σ_v √(1/Δt) per sample gives
+  ``var(Δ²ω) = 6 σ_v²/Δt``; the true motion (piecewise-linear or slow) adds almost
+  nothing, and the median absolute deviation ignores the kinks.
+- Star-tracker σ per axis: before any gyro correction, from the second differences of the
+  star attitudes (provisional); after the calibration, from the lag-1 autocovariance of
+  the gyro-compensated attitude increments ``δ_k = log(D̂_k⁻¹ ⊗ q_{k−1}⁻¹ ⊗ q_k)``, which is
+  an MA(1) process: ``cov(δ_{k−1}, δ_k) = −σ_n² (+ σ_v² Δt_g/4 for a rate gyro, whose
+  trapezoidal integration shares the sample at the star time)``.
+- Rate random walk σ_u: from the growth of the compensated attitude residual over long
+  lags. With a constant-bias fit, ``var r(τ) ≈ 2σ_n² + σ_v² τ + σ_u² (T τ²/6 + τ³/3)``
+  (T the span); a rough estimate, used only when it is significant (> 3 of its σ).
+"""
+
+import numpy as np
+
+from orbcal._jit import jit
+from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul, quat_log
+
+__all__ = ["arw_from_gyro", "star_sigma_from_star", "star_sigma_from_residuals", "rrw_from_residuals"]
+
+_MAD = 1.4826
+
+
+def _robust_sigma(x, axis=0):
+    med = np.median(x, axis=axis)
+    return _MAD * np.median(np.abs(x - med), axis=axis)
+
+
+def arw_from_gyro(t_g, w_G):
+    """σ_v (rad/√s) from rate samples ``w_G`` (N, 3) at times ``t_g`` (N,)."""
+    if len(t_g) < 10:
+        return None
+    d2 = w_G[2:] - 2.0 * w_G[1:-1] + w_G[:-2]
+    dt = float(np.median(np.diff(t_g)))
+    s = _robust_sigma(d2)  # per axis
+    return float(np.sqrt(np.mean(s * s) * dt / 6.0))
+
+
+def star_sigma_from_star(q_IS):
+    """Provisional σ per S axis (rad) from star-only second differences (N, 4)."""
+    if len(q_IS) < 10:
+        return None
+    r = quat_log(qmul(qconj(q_IS[:-1]), q_IS[1:]))
+    d = r[1:] - r[:-1]
+    return _robust_sigma(d) / np.sqrt(6.0)
+
+
+@jit
+def _chain(q_pred, q_post, idx, out):
+    """Cumulative gyro-only attitude ``Π_m`` along the processed star samples ``idx``."""
+    out[0, 0], out[0, 1], out[0, 2], out[0, 3] = 1.0, 0.0, 0.0, 0.0
+    for m in range(1, idx.shape[0]):
+        a = q_post[idx[m - 1]]
+        b = q_pred[idx[m]]
+        # D = conj(a) ⊗ b ; Π_m = Π_{m−1} ⊗ D
+        d0 = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
+        d1 = a[0] * b[1] - a[1] * b[0] - a[2] * b[3] + a[3] * b[2]
+        d2 = a[0] * b[2] + a[1] * b[3] - a[2] * b[0] - a[3] * b[1]
+        d3 = a[0] * b[3] - a[1] * b[2] + a[2] * b[1] - a[3] * b[0]
+        p = out[m - 1]
+        out[m, 0] = p[0] * d0 - p[1] * d1 - p[2] * d2 - p[3] * d3
+        out[m, 1] = p[0] * d1 + p[1] * d0 + p[2] * d3 - p[3] * d2
+        out[m, 2] = p[0] * d2 - p[1] * d3 + p[2] * d0 + p[3] * d1
+        out[m, 3] = p[0] * d3 + p[1] * d2 - p[2] * d1 + p[3] * d0
+        nrm = np.sqrt(out[m, 0] ** 2 + out[m, 1] ** 2 + out[m, 2] ** 2 + out[m, 3] ** 2)
+        for k in range(4):
+            out[m, k] /= nrm
+
+
+def _lag_residuals(t_s, q_meas, q_pred, q_post, status, lag, max_pairs=200_000):
+    """Compensated residuals over ``lag`` processed samples: (r (K, 3), τ (K,), C_D (K, 3, 3))."""
+    idx = np.flatnonzero(status >= 1)
+    if idx.size <= lag:
+        return None
+    Pi = np.empty((idx.size, 4))
+    _chain(q_pred, q_post, idx, Pi)
+    good = status[idx] != 2
+    m = np.flatnonzero(good[:-lag] & good[lag:])
+    if m.size > max_pairs:
+        m = m[:: int(np.ceil(m.size / max_pairs))]
+    if m.size < 20:
+        return None
+    a, b = idx[m], idx[m + lag]
+    star_rel = qmul(qconj(q_meas[a]), q_meas[b])
+    gyro_rel = qmul(qconj(Pi[m]), Pi[m + lag])
+    r = quat_log(qmul(qconj(gyro_rel), star_rel))
+    return r, t_s[b] - t_s[a], dcm_from_quat(star_rel)
+
+
+def _trim(r):
+    s = _robust_sigma(r)
+    return np.all(np.abs(r - np.median(r, axis=0)) < 8.0 * s + 1e-300, axis=1)
+
+
+def star_sigma_from_residuals(t_s, q_meas, q_pred, q_post, status, arw, dt_gyro, rate_gyro):
+    """σ per S axis (rad) from the lag-1 autocovariance of the compensated increments."""
+    idx = np.flatnonzero(status >= 1)
+    if idx.size < 20:
+        return None
+    Pi = np.empty((idx.size, 4))
+    _chain(q_pred, q_post, idx, Pi)
+    d = quat_log(qmul(qconj(qmul(qconj(Pi[:-1]), Pi[1:])), qmul(qconj(q_meas[idx[:-1]]), q_meas[idx[1:]])))
+    good = status[idx] != 2
+    ok = good[:-1] & good[1:]
+    ok = ok[:-1] & ok[1:]  # consecutive pairs (δ_{k−1}, δ_k), all three samples good
+    d0, d1 = d[:-1][ok], d[1:][ok]
+    keep = _trim(d0) & _trim(d1)
+    d0, d1 = d0[keep] - d0[keep].mean(axis=0), d1[keep] - d1[keep].mean(axis=0)
+    var = -np.mean(d0 * d1, axis=0)
+    if rate_gyro and arw:
+        var = var + arw * arw * dt_gyro / 4.0
+    floor = 1e-3 * np.sqrt(np.mean(d0 * d0, axis=0) / 2.0)
+    return np.maximum(np.sqrt(np.maximum(var, 0.0)), floor)
+
+
+def rrw_from_residuals(t_s, q_meas, q_pred, q_post, status, star_sigma, arw, span):
+    """``(σ_u, σ_u², σ of σ_u²)`` from the long-lag growth of the residual; σ_u is 0 unless
+    σ_u² is more than 3 of its σ above zero."""
+    idx = np.flatnonzero(status >= 1)
+    if idx.size < 100 or span <= 0:
+        return 0.0, 0.0, np.inf
+    dts = float(np.median(np.diff(t_s[idx])))
+    rows, lhs, wts = [], [], []
+    lag = 1
+    while lag * dts <= span / 4.0:
+        res = _lag_residuals(t_s, q_meas, q_pred, q_post, status, lag)
+        this_lag, lag = lag, 2 * lag
+        if res is None:
+            continue
+        r, tau, C = res
+        keep = _trim(r)
+        r, tau, C = r[keep], tau[keep], C[keep]
+        n = r.shape[0]
+        if n < 20:
+            continue
+        for a in range(3):
+            star = np.mean(C[:, :, a] ** 2 @ star_sigma**2) + star_sigma[a] ** 2
+            y = np.mean(r[:, a] ** 2) - star - arw * arw * np.mean(tau)
+            x = np.mean(span * tau**2 / 6.0 + tau**3 / 3.0)
+            sd = np.mean(r[:, a] ** 2) * np.sqrt(2.0 * max(1.0, this_lag / 2) / n)
+            rows.append(x)
+            lhs.append(y)
+            wts.append(1.0 / sd)
+    if not rows:
+        return 0.0, 0.0, np.inf
+    x, y, w = np.array(rows), np.array(lhs), np.array(wts)
+    info = np.sum((w * x) ** 2)
+    q = np.sum(w * w * x * y) / info
+    sq = 1.0 / np.sqrt(info)
+    return (float(np.sqrt(q)) if q > 3.0 * sq else 0.0), float(q), float(sq)

@@ -1,0 +1,312 @@
+"""Batch calibration: the maximum-likelihood ``b`` and ``M`` from all the data.
+
+The model (``../shared/interface.md``): ``ω*_G = M ω_S + b + n_v`` (ARW σ_v, and, when
+``gyro_rrw > 0``, a random-walk bias of σ_u), ``q_IS,meas = q_IS ⊗ exp(δξ)`` with
+``δξ ~ N(0, diag(star_sigma²))`` in S. The attitude history is a nuisance.
+
+Gauss-Newton by iterated linearisation: each pass integrates the gyro corrected with the
+current ``(b̄, M̄)`` and runs the 15-state linearised filter (``_batch_kernels``) along it,
+folding the attitude error into the trajectory at every star sample; the parameter errors
+stay relative to ``(b̄, M̄)`` for the whole pass, so the filter's final estimate of them
+(which, for constant states, equals the smoothed one) is the Gauss-Newton step and its
+final covariance the formal covariance. With a random-walk bias the state carries
+``s = ∫ b dt`` and the reported bias is the mean over the span, ``s(T)/T``, with its σ.
+
+The ``δM`` Jacobian uses the *estimated true* rate, not the noisy measured one: the filtered
+rate of the previous pass (gyro plus the attitude corrections, which pin it to the star
+tracker at low frequencies), averaged over a window of a few star-noise/ARW crossover
+times (which removes the high-frequency noise). Linearising on the raw gyro rate would
+make the gyro's own angle random walk look like information about ``M`` (an errors-in-
+variables bias): holds would then "determine" the columns of ``M`` they cannot.
+
+Prior (documented, weak): ``b ~ N(0, PRIOR_SIGMA_B²)``, ``M ~ N(C_GS, PRIOR_SIGMA_M²)`` per
+element. Unobservable parameters come out near the prior with its σ, and a warning.
+Star samples whose innovation fails a chi-square gate (``GATE_NIS``, 3 dof) are rejected
+and counted. See ``docs/batch.md``.
+"""
+
+import numpy as np
+
+from orbcal.calibration import _batch_kernels as _k
+from orbcal.calibration import _batch_noise as _n
+from orbcal.calibration.result import CalibrationResult
+from orbcal.errors import DatasetError
+
+__all__ = ["BatchCalibrator", "calibrate_batch", "PRIOR_SIGMA_B", "PRIOR_SIGMA_M", "GATE_NIS",
+           "PARAMETER_NAMES"]
+
+PRIOR_SIGMA_B = 1e-2  # rad/s (≈ 2000 °/h): the bias prior, centred on 0
+PRIOR_SIGMA_M = 0.05  # per element of M, centred on the nominal C_GS
+GATE_NIS = 30.0  # chi-square, 3 dof: false-alarm probability 1.4e-6 per sample
+PRIOR_LIMITED = 0.1  # σ_post/σ_prior above this: the data hardly determine the parameter
+PARAMETER_NAMES = tuple(["b_x", "b_y", "b_z"] + [f"M[{i},{j}]" for i in range(3) for j in range(3)])
+
+
+def _gyro_input(ds):
+    """``(t_g, data, kind)``: rate samples (Ng, 3) or interval mean rates (Ng−1, 3), in G."""
+    g = ds.gyro
+    t = np.asarray(g.t, float)
+    if g.kind == "rate":
+        return t, np.asarray(g.omega_G, float), "rate"
+    return t, np.asarray(g.dtheta_G, float)[1:] / np.diff(t)[:, None], "increment"
+
+
+def _corrected(data, kind, b, Minv):
+    """``ω̂_S = M⁻¹(ω* − b)`` at the start and end of every gyro interval."""
+    w = (data - b) @ Minv.T
+    if kind == "rate":
+        return np.ascontiguousarray(w[:-1]), np.ascontiguousarray(w[1:])
+    w = np.ascontiguousarray(w)
+    return w, w
+
+
+def _moving_average(t_g, f, window):
+    """Centred time average over ``window`` (s) of ``f`` (Ng−1, 3), constant per interval."""
+    h = np.diff(t_g)
+    cum = np.zeros((t_g.size, 3))
+    cum[1:] = np.cumsum(f * h[:, None], axis=0)
+    t_m = 0.5 * (t_g[1:] + t_g[:-1])
+    lo = np.maximum(t_m - 0.5 * window, t_g[0])
+    hi = np.minimum(t_m + 0.5 * window, t_g[-1])
+    out = np.empty_like(f)
+    for k in range(3):
+        out[:, k] = (np.interp(hi, t_g, cum[:, k]) - np.interp(lo, t_g, cum[:, k])) / (hi - lo)
+    return out
+
+
+def _jacobian_rates(t_g, w_mid, t_s, prev, window):
+    """The rate for the ``δM`` Jacobian: the previous pass's filtered rate, averaged."""
+    f = w_mid
+    if prev is not None:
+        w_mid_prev, resets, status = prev
+        idx = np.flatnonzero(status >= 1)
+        corr = np.zeros((idx.size, 3))
+        if idx.size > 1:
+            dt = np.diff(t_s[idx])
+            corr[1:] = resets[idx[1:]] / dt[:, None]
+            corr[1:][status[idx[1:]] == _k.STATUS_INIT] = 0.0
+        k = np.searchsorted(t_s[idx], 0.5 * (t_g[1:] + t_g[:-1]))
+        inside = (k > 0) & (k < idx.size)
+        f = w_mid_prev.copy()
+        f[inside] += corr[k[inside]]
+    return np.ascontiguousarray(_moving_average(t_g, f, window))
+
+
+class _Noise:
+    def __init__(self, arw, rrw, star_sigma, source):
+        self.arw, self.rrw, self.star_sigma, self.source = arw, rrw, np.asarray(star_sigma, float), source
+
+    def as_dict(self):
+        return {"gyro_arw": self.arw, "gyro_rrw": self.rrw, "star_sigma": self.star_sigma.tolist(),
+                "source": dict(self.source)}
+
+
+def _spec_noise(ds, t_g, data, kind, q_meas):
+    spec = ds.spec
+    source = {}
+    arw = spec.gyro_arw
+    if arw is None:
+        arw = _n.arw_from_gyro(t_g if kind == "rate" else 0.5 * (t_g[1:] + t_g[:-1]), data)
+        source["gyro_arw"] = "estimated"
+    else:
+        source["gyro_arw"] = "spec"
+    rrw = spec.gyro_rrw
+    source["gyro_rrw"] = "spec" if rrw is not None else "estimated"
+    rrw = 0.0 if rrw is None else rrw
+    sig = spec.star_sigma
+    if sig is None:
+        sig = _n.star_sigma_from_star(q_meas)
+        source["star_sigma"] = "estimated"
+    else:
+        source["star_sigma"] = "spec"
+    if arw is None or sig is None:
+        raise DatasetError(f"{ds.source or 'dataset'}: too few samples to estimate the noise levels")
+    sig = np.asarray(sig, float)
+    if sig.shape != (3,) or not np.all(np.isfinite(sig)) or np.any(sig <= 0):
+        raise DatasetError(f"{ds.source or 'dataset'}: star_sigma must be 3 positive values (rad), got {sig}")
+    if not (np.isfinite(arw) and arw >= 0 and np.isfinite(rrw) and rrw >= 0):
+        raise DatasetError(f"{ds.source or 'dataset'}: gyro_arw and gyro_rrw must be >= 0, got {arw}, {rrw}")
+    return _Noise(float(arw), float(rrw), sig, source)
+
+
+class BatchCalibrator:
+    """Joint maximum-likelihood calibration of ``b`` and ``M`` (see the module docstring).
+
+    Parameters
+    ----------
+    prior_sigma_b : float
+        1σ of the bias prior (rad/s), centred on 0.
+    prior_sigma_M : float
+        1σ of each element of ``M`` around the nominal ``C_GS``.
+    gate_nis : float
+        Chi-square (3 dof) gate on the star innovations; ``None`` switches gating off.
+    max_iterations : int
+        Gauss-Newton passes per noise stage.
+    tol_sigma : float
+        Converged when every parameter's step is below this fraction of its σ.
+    """
+
+    def __init__(self, *, prior_sigma_b=PRIOR_SIGMA_B, prior_sigma_M=PRIOR_SIGMA_M, gate_nis=GATE_NIS,
+                 max_iterations=12, tol_sigma=1e-3):
+        self.prior_sigma_b = prior_sigma_b
+        self.prior_sigma_M = prior_sigma_M
+        self.gate_nis = gate_nis
+        self.max_iterations = max_iterations
+        self.tol_sigma = tol_sigma
+
+    # -- one pass ----------------------------------------------------------------------
+    def _pass(self, pb, noise, b, M, prev, window):
+        t_g, data, kind, t_s, q_meas, C_GS = pb
+        n = 18 if noise.rrw > 0 else 15
+        Minv = np.linalg.inv(M)
+        w_a, w_b = _corrected(data, kind, b, Minv)
+        w_mid = 0.5 * (w_a + w_b)
+        w_j = _jacobian_rates(t_g, w_mid, t_s, prev, window)
+        x0 = np.zeros(n)
+        x0[3:6] = -b
+        x0[6:15] = (C_GS - M).ravel()
+        P0 = np.zeros((n, n))
+        P0[3:6, 3:6] = np.eye(3) * self.prior_sigma_b**2
+        P0[6:15, 6:15] = np.eye(9) * self.prior_sigma_M**2
+        Ns = t_s.size
+        out = {k: np.empty((Ns, 4)) for k in ("q_pred", "q_post")}
+        out.update({k: np.empty((Ns, 3)) for k in ("resets", "nu", "S")})
+        out["nis"] = np.empty(Ns)
+        out["status"] = np.empty(Ns, np.int8)
+        x = np.empty(n)
+        P = np.empty((n, n))
+        gate = np.inf if self.gate_nis is None else float(self.gate_nis)
+        n_reinit = _k.filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, Minv, noise.arw, noise.rrw,
+                                  noise.star_sigma**2, gate, self.gate_nis is not None, True, x0, P0, n,
+                                  out["q_pred"], out["q_post"], out["resets"], out["nu"], out["S"],
+                                  out["nis"], out["status"], x, P)
+        idx = np.flatnonzero(out["status"] >= 1)
+        if idx.size < 10:
+            raise DatasetError("batch calibration: fewer than 10 star samples inside the gyro coverage")
+        span = float(t_s[idx[-1]] - t_s[idx[0]])
+        J = np.zeros((12, n))  # [b or mean b, vec M] from the state
+        if n == 18:
+            J[0:3, 15:18] = np.eye(3) / span
+        else:
+            J[0:3, 3:6] = np.eye(3)
+        J[3:12, 6:15] = np.eye(9)
+        out.update(dp=J @ x, cov=J @ P @ J.T, x=x, P=P, span=span, n_reinit=n_reinit, w_mid=w_mid)
+        return out
+
+    def _gauss_newton(self, pb, noise, b, M, prev, window, log):
+        for _ in range(self.max_iterations):
+            res = self._pass(pb, noise, b, M, prev, window)
+            dp = res["dp"]
+            sig = np.sqrt(np.diag(res["cov"]))
+            b = b + dp[:3]
+            M = M + dp[3:].reshape(3, 3)
+            step = float(np.max(np.abs(dp) / sig))
+            log.append(step)
+            converged = step < self.tol_sigma and prev is not None
+            prev = (res["w_mid"], res["resets"], res["status"])
+            if converged:
+                return b, M, res, prev, True
+        return b, M, res, prev, False
+
+    # -- the estimator -------------------------------------------------------------------
+    def fit(self, ds):
+        """Calibrate from the :class:`~orbcal.telemetry.dataset.Dataset` ``ds``; returns self,
+        with the :class:`CalibrationResult` in ``result_`` (and ``bias_G_``, ``M_``,
+        ``covariance_``)."""
+        t_g, data, kind = _gyro_input(ds)
+        if t_g.size < 3:
+            raise DatasetError(f"{ds.source or 'dataset'}: fewer than 3 gyro samples")
+        t_s = np.ascontiguousarray(np.asarray(ds.star.t, float) - float(ds.star_latency_s))
+        q_meas = np.ascontiguousarray(np.asarray(ds.star.q_IS, float))
+        C_GS = ds.C_GS
+        pb = (t_g, np.ascontiguousarray(data), kind, t_s, q_meas, C_GS)
+        noise = _spec_noise(ds, t_g, data, kind, q_meas)
+        dt_g = float(np.median(np.diff(t_g)))
+        b, M = np.zeros(3), C_GS.copy()
+        prev, log, stages = None, [], 0
+        estimate_star = noise.source["star_sigma"] == "estimated"
+        estimate_rrw = noise.source["gyro_rrw"] == "estimated"
+        while True:
+            stages += 1
+            window = self._window(noise)
+            b, M, res, prev, converged = self._gauss_newton(pb, noise, b, M, prev, window, log)
+            if stages >= 3 or not (estimate_star or estimate_rrw):
+                break
+            changed = False
+            if estimate_star:
+                sig = _n.star_sigma_from_residuals(t_s, q_meas, res["q_pred"], res["q_post"], res["status"],
+                                                   noise.arw, dt_g, kind == "rate")
+                if sig is not None and np.max(np.abs(sig / noise.star_sigma - 1)) > 0.02:
+                    noise.star_sigma, changed = sig, True
+            if estimate_rrw and stages == 1:
+                rrw, q, sq = _n.rrw_from_residuals(t_s, q_meas, res["q_pred"], res["q_post"], res["status"],
+                                                   noise.star_sigma, noise.arw, res["span"])
+                noise.source["gyro_rrw_fit"] = {"rrw_squared": q, "sigma": sq}
+                if rrw > 0:
+                    noise.rrw, changed = rrw, True
+            if not changed:
+                break
+        self.result_ = self._result(ds, b, M, res, noise, log, converged, window)
+        self.bias_G_, self.M_, self.covariance_ = self.result_.bias_G, self.result_.M, self.result_.covariance
+        return self
+
+    @staticmethod
+    def _window(noise):
+        """Averaging window (s) of the Jacobian rate: 5 crossover times, within [1, 10] s."""
+        s2 = float(np.mean(noise.star_sigma[:2] ** 2))
+        tau = 2.0 * s2 / noise.arw**2 if noise.arw > 0 else np.inf
+        return float(np.clip(5.0 * tau, 1.0, 10.0))
+
+    def _result(self, ds, b, M, res, noise, log, converged, window):
+        cov = res["cov"]
+        sig = np.sqrt(np.diag(cov))
+        prior = np.array([self.prior_sigma_b] * 3 + [self.prior_sigma_M] * 9)
+        status = res["status"]
+        acc = status == _k.STATUS_ACCEPTED
+        n_rej = int(np.sum(status == _k.STATUS_REJECTED))
+        warnings = []
+        weak = [PARAMETER_NAMES[i] for i in range(12) if sig[i] > PRIOR_LIMITED * prior[i]]
+        if weak:
+            warnings.append(
+                "batch: the data hardly determine " + ", ".join(weak) + f" (σ above {PRIOR_LIMITED:g} of the "
+                f"prior σ: {self.prior_sigma_b:g} rad/s for b, {self.prior_sigma_M:g} for M); their values "
+                "and σ come from the prior (rotate about every axis to observe M's columns)")
+        if n_rej:
+            warnings.append(f"batch: {n_rej} star samples rejected as outliers (NIS > {self.gate_nis:g})")
+        if res["n_reinit"]:
+            warnings.append(f"batch: the attitude was re-initialised {res['n_reinit']} times (long runs of "
+                            "rejected star samples)")
+        if not converged:
+            warnings.append(f"batch: not converged in {self.max_iterations} iterations (last step "
+                            f"{log[-1]:.2g} σ)")
+        est = [k for k, v in noise.source.items() if v == "estimated"]
+        if est:
+            warnings.append("batch: noise levels estimated from the data (" + ", ".join(
+                f"{k}={getattr(noise, k.replace('gyro_', '')) if k != 'star_sigma' else noise.star_sigma}"
+                for k in est) + ")")
+        nu, S = res["nu"][acc], res["S"][acc]
+        nan3 = [float("nan")] * 3
+        nis_mean = float(np.mean(res["nis"][acc])) if acc.any() else float("nan")
+        if acc.sum() > 100 and not 0.5 < nis_mean / 3.0 < 2.0:
+            warnings.append(f"batch: mean NIS {nis_mean:.2f} (expected 3): the noise levels do not fit "
+                            "the data")
+        data = ds.data_summary()
+        data["rejected_star_samples"] = int(data["rejected_star_samples"]) + n_rej
+        diag = {
+            "iterations": len(log), "steps_sigma": log, "converged": converged,
+            "rejected_star_samples": n_rej, "used_star_samples": int(acc.sum() + np.sum(status == 3)),
+            "reinitialisations": int(res["n_reinit"]),
+            "residual_rms_rad": np.sqrt(np.mean(nu**2, axis=0)).tolist() if acc.any() else nan3,
+            "normalised_residual_rms": np.sqrt(np.mean(nu**2 / S, axis=0)).tolist() if acc.any() else nan3,
+            "nis_mean": nis_mean, "noise": noise.as_dict(), "jacobian_window_s": window,
+            "prior": {"sigma_b": self.prior_sigma_b, "sigma_M": self.prior_sigma_M},
+            "span_s": res["span"], "data": data,
+        }
+        if noise.rrw > 0:
+            diag["bias_end_G"] = (b - res["dp"][:3] + res["x"][3:6]).tolist()
+        return CalibrationResult("batch", b, M, cov, ds.C_GS, warnings=warnings, diagnostics=diag)
+
+
+def calibrate_batch(ds, **settings) -> CalibrationResult:
+    """``BatchCalibrator(**settings).fit(ds).result_``: the batch calibration of ``ds``."""
+    return BatchCalibrator(**settings).fit(ds).result_

@@ -1,0 +1,184 @@
+"""The Cramér-Rao bound of the 12 gyro parameters ``[b, vec M]`` along a rate history.
+
+For the linearised problem the bound is the covariance of the Kalman filter with a diffuse
+prior on the constant parameters, run along the true trajectory (``../shared/references.md``,
+Cramér-Rao section): error state ``[δθ, δb, vec δM]`` (plus ``s = ∫ b dt`` with a random-walk
+bias, whose mean over the span is then the reported bias), ``Q_θ = σ_v² Δt M⁻¹M⁻ᵀ``,
+``H = [I 0 0]``, ``R = diag(star_sigma²)`` in S. The same kernel as the batch estimator
+(``_batch_kernels.filter_pass``, covariance only) runs with a moderate prior, whose
+information is then subtracted: ``J = P⁻¹ − P₀⁻¹`` is the data's Fisher information, and
+its inverse the bound. Parameters the data cannot determine (zero information) get an
+infinite σ (``inf`` on the diagonal of ``cov``, 0 in their rows and columns elsewhere).
+"""
+
+import numpy as np
+
+from orbcal.calibration import _batch_kernels as _k
+from orbcal.calibration.result import CalibrationResult
+from orbcal.errors import DatasetError
+from orbcal.telemetry.dataset import Truth
+
+__all__ = ["crlb_from_trajectory", "crlb_for_dataset"]
+
+_PRIOR_SIGMA_B = 1e-2  # rad/s; subtracted again, so only numerics depend on it
+_PRIOR_SIGMA_M = 0.1
+_NULL_INFO = 1e-9  # data information below this fraction of the prior's is no information
+
+
+def _check(name, a, shape):
+    a = np.asarray(a, float)
+    if a.shape != shape and not (shape[0] is None and a.ndim == len(shape) and a.shape[1:] == shape[1:]):
+        raise ValueError(f"{name}: expected shape {shape}, got {a.shape}")
+    return np.ascontiguousarray(a)
+
+
+def _information_inverse(P_y, P0_y):
+    """Inverse of ``J = P_y⁻¹ − P0_y⁻¹`` (diagonal ``P0_y``), ``inf`` where ``J`` is null."""
+    d = np.sqrt(P0_y)
+    Ps = P_y / np.outer(d, d)
+    Js = np.linalg.inv(0.5 * (Ps + Ps.T)) - np.eye(len(d))
+    lam, V = np.linalg.eigh(0.5 * (Js + Js.T))
+    ok = lam > _NULL_INFO
+    cov = (V[:, ok] / lam[ok]) @ V[:, ok].T
+    null = np.sum(V[:, ~ok] ** 2, axis=1) > 1e-6
+    cov = cov * np.outer(d, d)
+    cov[null, :] = 0.0
+    cov[:, null] = 0.0
+    cov[null, null] = np.inf
+    return cov
+
+
+def crlb_from_trajectory(t_gyro, omega_S, t_star, star_sigma, arw, rrw, M):
+    """Cramér-Rao bound of ``[b, vec M]`` for gyro and star-tracker samples along a rate history.
+
+    Parameters
+    ----------
+    t_gyro : ndarray, shape (N,)
+        Gyro sample times (s), increasing.
+    omega_S : ndarray, shape (N, 3)
+        True angular velocity (rad/s) resolved in the star-tracker frame S at ``t_gyro``
+        (linear in between).
+    t_star : ndarray, shape (K,)
+        Star-tracker sample times (s); those outside ``t_gyro`` are not used.
+    star_sigma : array_like, shape (3,)
+        Star noise 1σ (rad) about S x, y and the boresight z.
+    arw : float
+        Gyro angle random walk σ_v (rad/√s).
+    rrw : float
+        Gyro rate random walk σ_u (rad/s^1.5); with ``rrw > 0`` the bias bound is that of
+        its mean over the span.
+    M : ndarray, shape (3, 3)
+        The gyro matrix (``ω*_G = M ω_S + b``).
+
+    Returns
+    -------
+    sigma_b : ndarray, shape (3,)
+        Bound on the bias σ (rad/s).
+    sigma_M : ndarray, shape (3, 3)
+        Bound on the σ of each element of ``M``.
+    cov : ndarray, shape (12, 12)
+        The bound on the covariance of ``[b, vec(M)]`` (row-major ``M``).
+    """
+    t_gyro = _check("t_gyro", t_gyro, (None,))
+    omega_S = _check("omega_S", omega_S, (t_gyro.size, 3))
+    t_star = _check("t_star", t_star, (None,))
+    star_sigma = _check("star_sigma", star_sigma, (3,))
+    M = _check("M", M, (3, 3))
+    if t_gyro.size < 2 or np.any(np.diff(t_gyro) <= 0):
+        raise ValueError("t_gyro: expected at least 2 strictly increasing times")
+    if np.any(star_sigma <= 0) or arw < 0 or rrw < 0:
+        raise ValueError("star_sigma must be positive, arw and rrw non-negative")
+    n = 18 if rrw > 0 else 15
+    w_a = np.ascontiguousarray(omega_S[:-1])
+    w_b = np.ascontiguousarray(omega_S[1:])
+    w_j = 0.5 * (w_a + w_b)
+    Ns = t_star.size
+    q_dummy = np.zeros((Ns, 4))
+    q_dummy[:, 0] = 1.0
+    P0 = np.zeros((n, n))
+    P0[3:6, 3:6] = np.eye(3) * _PRIOR_SIGMA_B**2
+    P0[6:15, 6:15] = np.eye(9) * _PRIOR_SIGMA_M**2
+    x, P = np.empty(n), np.empty((n, n))
+    status = np.empty(Ns, np.int8)
+    e4, e3 = np.empty((Ns, 4)), np.empty((Ns, 3))
+    _k.filter_pass(t_gyro, w_a, w_b, w_j, t_star, q_dummy, np.linalg.inv(M), float(arw), float(rrw),
+                   star_sigma**2, np.inf, False, False, np.zeros(n), P0, n, e4, e4.copy(), e3,
+                   e3.copy(), e3.copy(), np.empty(Ns), status, x, P)
+    used = np.flatnonzero(status >= 1)
+    if used.size < 2:
+        raise ValueError("t_star: fewer than 2 star samples inside the gyro coverage")
+    J = np.zeros((12, n))
+    P0_y = np.array([_PRIOR_SIGMA_B**2] * 3 + [_PRIOR_SIGMA_M**2] * 9)
+    if n == 18:
+        span = float(t_star[used[-1]] - t_star[used[0]])
+        J[0:3, 15:18] = np.eye(3) / span
+        P0_y[:3] += rrw**2 * span / 3.0  # prior of the mean: b(t0) plus the walk's mean
+    else:
+        J[0:3, 3:6] = np.eye(3)
+    J[3:12, 6:15] = np.eye(9)
+    cov = _information_inverse(J @ P @ J.T, P0_y)
+    sig = np.sqrt(np.diag(cov))
+    return sig[:3], sig[3:].reshape(3, 3), cov
+
+
+def _smooth(t, w, window):
+    """Centred moving average (s) of samples ``w`` (N, 3) at times ``t`` (trapezoidal)."""
+    cum = np.zeros_like(w)
+    cum[1:] = np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t)[:, None], axis=0)
+    lo = np.maximum(t - 0.5 * window, t[0])
+    hi = np.minimum(t + 0.5 * window, t[-1])
+    out = np.empty_like(w)
+    for k in range(3):
+        out[:, k] = (np.interp(hi, t, cum[:, k]) - np.interp(lo, t, cum[:, k])) / (hi - lo)
+    return out
+
+
+def crlb_for_dataset(ds, calibration_or_truth, *, smooth_s=10.0, noise=None):
+    """The bound for the samples of a dataset, along its true or estimated rates.
+
+    Parameters
+    ----------
+    ds : Dataset
+        Its gyro and star times are used, and its noise specs (``ds.spec``).
+    calibration_or_truth : CalibrationResult or Truth
+        A :class:`Truth` (with its ``t``/``omega_B`` history) gives the true rates
+        ``ω_S = C_SB ω_B`` (``q_BS_actual``) and ``M``; a :class:`CalibrationResult` the
+        estimated ``ω_S = M⁻¹(ω* − b)``, averaged over ``smooth_s`` seconds so that the
+        gyro's noise does not pose as rotation (it would fake information on ``M``).
+    noise : dict, optional
+        ``gyro_arw``, ``gyro_rrw``, ``star_sigma`` overriding the specs; by default the
+        specs, else the noise a batch calibration estimated (its ``diagnostics["noise"]``).
+
+    Returns
+    -------
+    sigma_b, sigma_M, cov : as :func:`crlb_from_trajectory`.
+    """
+    from orbcal.attitude.quaternion import dcm_from_quat
+
+    t_g, w_G = ds.gyro.rates()
+    if isinstance(calibration_or_truth, Truth):
+        tr = calibration_or_truth
+        if tr.t is None or tr.omega_B is None:
+            raise DatasetError("truth: the bound needs the true rate history (truth.csv)")
+        w_B = np.column_stack([np.interp(t_g, tr.t, tr.omega_B[:, k]) for k in range(3)])
+        w_S = w_B @ dcm_from_quat(tr.q_BS_actual)  # ω_S = C_SB ω_B = C_BSᵀ ω_B
+        M = tr.gyro_matrix
+    elif isinstance(calibration_or_truth, CalibrationResult):
+        cal = calibration_or_truth
+        M = cal.M
+        w_S = _smooth(t_g, (w_G - cal.bias_G) @ np.linalg.inv(M).T, smooth_s)
+        if noise is None and cal.diagnostics.get("noise"):
+            spec = ds.spec
+            est = cal.diagnostics["noise"]
+            noise = {"gyro_arw": spec.gyro_arw if spec.gyro_arw is not None else est["gyro_arw"],
+                     "gyro_rrw": spec.gyro_rrw if spec.gyro_rrw is not None else est["gyro_rrw"],
+                     "star_sigma": spec.star_sigma if spec.star_sigma is not None else est["star_sigma"]}
+    else:
+        raise TypeError("calibration_or_truth: expected a CalibrationResult or a Truth")
+    if noise is None:
+        noise = {"gyro_arw": ds.spec.gyro_arw, "gyro_rrw": ds.spec.gyro_rrw, "star_sigma": ds.spec.star_sigma}
+    if noise["gyro_arw"] is None or noise["star_sigma"] is None:
+        raise DatasetError(f"{ds.source or 'dataset'}: the bound needs gyro_arw and star_sigma")
+    t_s = np.asarray(ds.star.t, float) - float(ds.star_latency_s)
+    return crlb_from_trajectory(t_g, w_S, t_s, noise["star_sigma"], float(noise["gyro_arw"]),
+                                float(noise["gyro_rrw"] or 0.0), M)
