@@ -55,7 +55,7 @@ def test_three_axis_mekf_matches_farrenkopf(case, t_end):
     q_meas = qmul(q0, quat_exp(t_s[:, None] * omega_B))  # exact truth, noise-free
     R = np.tile(case["sigma_n"] ** 2 * np.eye(3), (len(t_s), 1, 1))
     P0 = np.diag([1e-8] * 3 + [1e-12] * 3)
-    _, _, sig, _, acc, _ = run_mekf(
+    _, _, sig, _, acc, _, _ = run_mekf(
         t_g, np.tile(omega_B, (len(t_g), 1)), t_s, q_meas, R, case["sigma_v"], case["sigma_u"],
         q0, np.zeros(3), P0, 0.0)
     assert acc.all()

@@ -185,7 +185,7 @@ def _monte_carlo(linear_rate, n_runs=50):
         k_prev = 0
         for e, k in enumerate(k_epochs):  # run to each epoch and continue from its end state
             sel = (t_s > t_g[k_prev] if k_prev > 0 else t_s >= t_g[0]) & (t_s <= t_g[k])
-            q_o, b_o, _, nis, acc, P = run_mekf(
+            q_o, b_o, _, nis, acc, P, _ = run_mekf(
                 t_g[k_prev:k + 1], omega_meas[k_prev:k + 1], t_s[sel], q_meas[sel],
                 np.tile(R_B, (int(sel.sum()), 1, 1)), sigma_v, sigma_u, q, b, P, 0.0, linear_rate)
             assert acc.all()
@@ -253,7 +253,7 @@ def test_outlier_is_gated_and_equals_deleting_it():
     q_m[j_bad] = qmul(q_m[j_bad], quat_exp(np.array([0.0, 0.1, 0.0])))  # a 0.1 rad outlier
     args[3] = q_m
     gate = chi2.isf(1e-6, 3)
-    q_o, b_o, sig, nis, acc, _ = run_mekf(*args, gate)
+    q_o, b_o, sig, nis, acc, _, _ = run_mekf(*args, gate)
     assert not acc[j_bad] and nis[j_bad] > 1e6
     assert np.count_nonzero(~acc) == 1
     assert np.all(nis[acc] < gate)

@@ -295,7 +295,7 @@ def _segment_rate(omega_meas_B, k, t_a, dt_seg, t1, t2, linear_rate, out):
 
 @jit
 def run_mekf(t_gyro, omega_meas_B, t_star, q_IB_meas, R_B, sigma_v, sigma_u, q0, b0, P0, gate,
-             linear_rate=True):
+             linear_rate=True, reset_after=0):
     """Run the MEKF over a whole record: the time loop in one kernel.
 
     Parameters
@@ -323,6 +323,11 @@ def run_mekf(t_gyro, omega_meas_B, t_star, q_IB_meas, R_B, sigma_v, sigma_u, q0,
     linear_rate : bool, optional
         True (default): the rate varies linearly between gyro samples (a rate row is the rate
         at its instant); False: each sample is held until the next.
+    reset_after : int, optional
+        After this many consecutive gated-out star samples the filter is taken to be lost
+        (e.g. an uncalibrated gyro across a long star-tracker outage): the attitude is reset
+        to the measurement with ``P_θθ = R`` and the cross-covariance cleared; the bias and
+        its covariance are kept. ``0`` (default) never resets.
 
     Returns
     -------
@@ -340,6 +345,8 @@ def run_mekf(t_gyro, omega_meas_B, t_star, q_IB_meas, R_B, sigma_v, sigma_u, q0,
         The covariance at ``t_gyro[-1]``: with ``q_IB[-1]`` and ``b_B[-1]`` the state to
         continue from (a run on the later samples, with the star samples after
         ``t_gyro[-1]``, continues this one exactly).
+    resets : ndarray of bool, shape (K,)
+        True at the star samples where the attitude was reset (see ``reset_after``).
 
     Notes
     -----
@@ -359,6 +366,8 @@ def run_mekf(t_gyro, omega_meas_B, t_star, q_IB_meas, R_B, sigma_v, sigma_u, q0,
     sig_out = np.empty((n, 6))
     nis = np.full(m, np.nan)
     accepted = np.zeros(m, dtype=np.bool_)
+    resets = np.zeros(m, dtype=np.bool_)
+    n_rejected = 0
     j = 0
     while j < m and t_star[j] < t_gyro[0]:
         j += 1
@@ -376,6 +385,19 @@ def run_mekf(t_gyro, omega_meas_B, t_star, q_IB_meas, R_B, sigma_v, sigma_u, q0,
             ok, v = mekf_update(q, b, P, q_IB_meas[j], R_B[j], gate, work)
             accepted[j] = ok
             nis[j] = v
+            n_rejected = 0 if ok else n_rejected + 1
+            if reset_after > 0 and n_rejected >= reset_after:
+                for i in range(4):
+                    q[i] = q_IB_meas[j, i]
+                for r in range(3):
+                    for c in range(6):
+                        P[r, c] = 0.0
+                        P[c, r] = 0.0
+                for r in range(3):
+                    for c in range(3):
+                        P[r, c] = R_B[j, r, c]
+                resets[j] = True
+                n_rejected = 0
             j += 1
         if t_k > t_cur:
             _segment_rate(omega_meas_B, k, t_a, dt_seg, t_cur, t_k, linear_rate, w)
@@ -387,4 +409,4 @@ def run_mekf(t_gyro, omega_meas_B, t_star, q_IB_meas, R_B, sigma_v, sigma_u, q0,
             b_out[k, i] = b[i]
         for i in range(6):
             sig_out[k, i] = math.sqrt(P[i, i])
-    return q_out, b_out, sig_out, nis, accepted, P
+    return q_out, b_out, sig_out, nis, accepted, P, resets

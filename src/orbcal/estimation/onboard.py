@@ -16,9 +16,10 @@ from orbcal.estimation.mekf import run_mekf
 
 __all__ = [
     "filter_dataset", "write_filter_output", "FILTER_COLUMNS",
-    "DEFAULT_GATE", "DEFAULT_SIGMA_U", "DEFAULT_BIAS_SIGMA", "BIAS_SIGMA_FLOOR",
+    "DEFAULT_GATE", "RESET_AFTER", "DEFAULT_SIGMA_U", "DEFAULT_BIAS_SIGMA", "BIAS_SIGMA_FLOOR",
 ]
 
+RESET_AFTER = 10  # consecutive gated-out star samples after which the filter re-acquires
 DEFAULT_GATE = 30.66  # χ²(3) exceeded with probability 1e-6: NIS above it is an outlier
 DEFAULT_SIGMA_U = 1e-8  # rad/s^1.5 (0.12 °/h/√h) when meta.json has no gyro_rrw
 DEFAULT_BIAS_SIGMA = 1e-3  # rad/s (≈ 200 °/h), prior σ of the bias without a calibration
@@ -193,11 +194,11 @@ def filter_dataset(ds, calib=None, *, sigma_v=None, sigma_u=None, gate=DEFAULT_G
     m = len(t_s)
     use = np.arange(j0 + 1, m)
     K = len(use)
-    q_o, b_o, sig_o, nis_u, acc_u, _ = run_mekf(
+    q_o, b_o, sig_o, nis_u, acc_u, _, reset_u = run_mekf(
         np.ascontiguousarray(t_g[k0:]), np.ascontiguousarray(omega_B[k0:]),
         np.ascontiguousarray(t_s[use]), np.ascontiguousarray(q_IB_meas[use]),
         np.ascontiguousarray(np.broadcast_to(R_B, (K, 3, 3))),
-        sigma_v, sigma_u, np.ascontiguousarray(q0), np.zeros(3), P0, float(gate), True)
+        sigma_v, sigma_u, np.ascontiguousarray(q0), np.zeros(3), P0, float(gate), True, RESET_AFTER)
     nis = np.full(m, np.nan)
     accepted = np.zeros(m, dtype=bool)
     nis[use] = nis_u
@@ -216,6 +217,7 @@ def filter_dataset(ds, calib=None, *, sigma_v=None, sigma_u=None, gate=DEFAULT_G
         "nis": nis,
         "accepted": accepted,
         "rejected_star_samples": int(np.count_nonzero(in_mask & ~accepted)),
+        "resets": int(np.count_nonzero(reset_u)),
         "sigma_v": sigma_v,
         "sigma_u": sigma_u,
         "star_sigma_S": star_sigma,

@@ -1,0 +1,89 @@
+"""``calibration.json``: the contract's result file, written and read back.
+
+Beyond the contract's keys (which readers may rely on) the file carries ``C_GS`` (the
+nominal mounting the derived quantities refer to), each method's full 12x12 ``covariance``
+of ``[b, vec(M)]``, its ``warnings``, and the provenance.
+"""
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from orbcal import __version__
+from orbcal.calibration.result import CalibrationResult
+from orbcal.errors import CalibrationFileError
+
+__all__ = ["calibration_document", "write_calibration", "read_calibration"]
+
+
+def _method_block(r: CalibrationResult) -> dict:
+    return {**r.to_contract(), "method": r.method, "covariance": r.covariance.tolist(),
+            "warnings": list(r.warnings)}
+
+
+def calibration_document(results: dict, headline: str, data: dict, *, provenance: dict | None = None) -> dict:
+    """The ``calibration.json`` dict: the headline method's values at the top level, every
+    method under ``per_method``, the ``data`` block."""
+    if headline not in results:
+        raise KeyError(f"headline method {headline!r} not among {sorted(results)}")
+    top = results[headline]
+    doc = {"orbcal_version": __version__, **top.to_contract(), "method": headline,
+           "per_method": {name: _method_block(r) for name, r in results.items()},
+           "data": data, "C_GS": top.C_GS.tolist(), "warnings": list(top.warnings)}
+    if provenance:
+        doc["provenance"] = provenance
+    return doc
+
+
+def write_calibration(path, doc: dict) -> Path:
+    """Write ``doc`` as JSON (finite numbers only; NaN/inf would not be JSON)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc, indent=2, allow_nan=False))
+    return path
+
+
+def _array(doc, key, shape, path):
+    try:
+        a = np.asarray(doc[key], dtype=float)
+    except KeyError:
+        raise CalibrationFileError(f"{path}: missing key '{key}'") from None
+    except (TypeError, ValueError):
+        raise CalibrationFileError(f"{path}: key '{key}' must be numbers of shape {shape}") from None
+    if a.shape != shape or not np.all(np.isfinite(a)):
+        raise CalibrationFileError(f"{path}: key '{key}' must be finite numbers of shape {shape}, got shape {a.shape}")
+    return a
+
+
+def read_calibration(path, method: str | None = None) -> CalibrationResult:
+    """A :class:`CalibrationResult` from a ``calibration.json`` (the headline method, or
+    ``method`` from ``per_method``). Files from other tools need only the contract's keys."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise CalibrationFileError(f"{path}: no such file") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise CalibrationFileError(f"{path}: not JSON ({e})") from None
+    if not isinstance(doc, dict):
+        raise CalibrationFileError(f"{path}: expected a JSON object")
+    name = doc.get("method", "unknown")
+    block = doc
+    if method is not None and method != name:
+        per = doc.get("per_method", {})
+        if method not in per:
+            raise CalibrationFileError(f"{path}: no method '{method}' under per_method (has {sorted(per)})")
+        block, name = per[method], method
+    b = _array(block, "gyro_bias", (3,), path)
+    M = _array(block, "gyro_matrix", (3, 3), path)
+    if abs(np.linalg.det(M)) < 1e-6:
+        raise CalibrationFileError(f"{path}: key 'gyro_matrix' is singular")
+    if "covariance" in block:
+        cov = _array(block, "covariance", (12, 12), path)
+    else:
+        sb = _array(block, "gyro_bias_sigma", (3,), path) if "gyro_bias_sigma" in block else np.full(3, 1e-3)
+        sM = _array(block, "gyro_matrix_sigma", (3, 3), path) if "gyro_matrix_sigma" in block else np.full((3, 3), 1e-2)
+        cov = np.diag(np.concatenate([sb, sM.ravel()]) ** 2)
+    C_GS = _array(doc, "C_GS", (3, 3), path) if "C_GS" in doc else np.eye(3)
+    return CalibrationResult(name, b, M, cov, C_GS, warnings=list(block.get("warnings", [])))

@@ -1,0 +1,45 @@
+"""``orbcal filter``: the onboard Kalman filter on telemetry, with a calibration applied."""
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from orbcal.cli._common import console, guarded
+
+__all__ = ["filter_command"]
+
+
+@guarded
+def filter_command(
+    dataset: Annotated[Path, typer.Argument(help="the telemetry dataset folder")],
+    calibration: Annotated[Path | None, typer.Option("--calibration", help="a calibration.json to apply "
+                                                      "(default: none, the raw gyro)")] = None,
+    out: Annotated[Path, typer.Option("--out", help="the folder to write filter.csv into")] = Path("out/filter"),
+    method: Annotated[str | None, typer.Option(help="use this method of the calibration's per_method")] = None,
+):
+    """Run the attitude-and-bias MEKF; write the estimated attitude, rate and bias with their σ."""
+    import numpy as np
+
+    from orbcal.calibration.io import read_calibration
+    from orbcal.estimation.onboard import filter_dataset, write_filter_output
+    from orbcal.provenance import provenance
+    from orbcal.telemetry.reader import read_dataset
+    from orbcal.units import ARCSEC, DEG_PER_H
+
+    ds = read_dataset(dataset, load_truth=False)
+    cal = read_calibration(calibration, method) if calibration is not None else None
+    res = filter_dataset(ds, cal)
+    path = write_filter_output(res, out)
+    run = provenance(command="filter", dataset=str(dataset), calibration=str(calibration) if calibration else None)
+    (Path(out) / "run.json").write_text(json.dumps(run, indent=2))
+    for w in ds.warnings:
+        console.print(f"warning: {w}", markup=False)
+    sig = np.asarray(res["sigma_theta_B"])[-1]
+    sb = np.asarray(res["sigma_b_B"])[-1]
+    console.print(f"filtered {len(res['t'])} gyro samples, {len(res['t_star'])} star samples "
+                  f"({int(res['rejected_star_samples'])} rejected, {res['resets']} re-acquisitions); final attitude σ "
+                  f"{np.array2string(sig / ARCSEC, precision=1)} arcsec, bias σ "
+                  f"{np.array2string(sb / DEG_PER_H, precision=3)} deg/h; wrote {path}",
+                  markup=False)
