@@ -3,6 +3,7 @@
 import typer
 
 from orbcal import __version__
+from orbcal.cli.calibrate import calibrate_command
 from orbcal.cli.filter import filter_command
 from orbcal.cli.simulate import simulate_command
 
@@ -30,6 +31,7 @@ def _root(version: bool = typer.Option(False, "--version", callback=_version, is
 
 
 app.command("simulate")(simulate_command)
+app.command("calibrate")(calibrate_command)
 app.command("filter")(filter_command)
 
 

@@ -81,6 +81,12 @@ class SimParams:
         return dcm_from_quat(self.q_BG).T @ dcm_from_quat(self.q_BS)
 
     @property
+    def equivalent_rrw(self):
+        """Rate random walk (rad/s^1.5) with the bias instability's short-term wander:
+        ``sqrt(rrw² + 2 σ_BI²/τ)`` (a Gauss-Markov process's increments over ``dt << τ``)."""
+        return math.sqrt(self.rrw**2 + 2.0 * self.bi_sigma**2 / self.bi_tau)
+
+    @property
     def orbit_period(self):
         return 2 * math.pi / self.n_orb
 

@@ -16,7 +16,9 @@ def write_simulation(result: SimResult, out_dir, *, fmt="csv") -> Path:
     """Write ``gyro``, ``star``, ``meta.json``, ``truth.json``, ``truth`` and ``run.json``.
 
     Star samples outside the tracker's limits (Sun/Earth exclusion, rate) are written with
-    ``valid = 0`` and NaN quaternions. ``truth.csv`` holds the bias history ``bx, by, bz``
+    ``valid = 0`` and NaN quaternions. ``meta.json``'s ``gyro_rrw`` is the rate random walk
+    that describes the bias's wander: the configured RRW together with the Gauss-Markov bias
+    instability's short-term equivalent ``σ √(2/τ)`` (the model an estimator should assume). ``truth.csv`` holds the bias history ``bx, by, bz``
     when the bias varies, and ``m00 … m22`` when ``M`` varies (thermal term).
     """
     out = Path(out_dir)
@@ -26,7 +28,7 @@ def write_simulation(result: SimResult, out_dir, *, fmt="csv") -> Path:
     q[valid == 0] = np.nan
     meta = {
         "q_BG": p.q_BG.tolist(), "q_BS": p.q_BS.tolist(),
-        "gyro_arw": p.arw, "gyro_rrw": p.rrw, "star_sigma": p.star_sigma.tolist(),
+        "gyro_arw": p.arw, "gyro_rrw": p.equivalent_rrw, "star_sigma": p.star_sigma.tolist(),
         "star_latency_s": 0.0,
         # beyond the contract's keys (readers ignore them): the bias-instability model
         "gyro_bias_instability": p.bi_sigma, "gyro_bias_instability_tau_s": p.bi_tau,

@@ -101,7 +101,7 @@ class SimResult:
 
     def spec(self) -> dict:
         p = self.params
-        return {"gyro_arw": p.arw, "gyro_rrw": p.rrw, "star_sigma": p.star_sigma.tolist()}
+        return {"gyro_arw": p.arw, "gyro_rrw": p.equivalent_rrw, "star_sigma": p.star_sigma.tolist()}
 
     def to_dataset(self, *, with_truth=True) -> Dataset:
         """The telemetry a user would bring (valid star samples only), in memory."""
@@ -117,7 +117,7 @@ class SimResult:
         p = self.params
         return Dataset(gyro=gyro, star=StarStream(t=self.t_star[ok], q_IS=sign_continuous(self.q_IS[ok])),
                        q_BG=p.q_BG, q_BS=p.q_BS,
-                       spec=SensorSpec(gyro_arw=p.arw, gyro_rrw=p.rrw, star_sigma=p.star_sigma.copy()),
+                       spec=SensorSpec(gyro_arw=p.arw, gyro_rrw=p.equivalent_rrw, star_sigma=p.star_sigma.copy()),
                        rejected_star_samples=int((~ok).sum()), truth=truth, source=f"simulate {p.scenario.name}")
 
 
@@ -190,8 +190,7 @@ def simulate(params: SimParams, *, seed: int | None = None, duration: float | No
     f_work = np.zeros(WORK_SHAPE)
     # the white noise in B after the correction: M⁻¹ scales it by about 1
     f_sigma_v = params.arw if corr.sigma_v is None else corr.sigma_v
-    f_sigma_u = max(params.rrw, params.bi_sigma * math.sqrt(2.0 / params.bi_tau)) if corr.sigma_u is None \
-        else corr.sigma_u
+    f_sigma_u = params.equivalent_rrw if corr.sigma_u is None else corr.sigma_u
     R_B = C_BS @ np.diag(params.star_sigma**2) @ C_BS.T
     f_nis = np.zeros(n_star)
     out = {
