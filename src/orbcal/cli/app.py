@@ -4,6 +4,7 @@ import typer
 
 from orbcal import __version__
 from orbcal.cli.calibrate import calibrate_command
+from orbcal.cli.demo import demo_command
 from orbcal.cli.filter import filter_command
 from orbcal.cli.simulate import simulate_command
 
@@ -30,6 +31,7 @@ def _root(version: bool = typer.Option(False, "--version", callback=_version, is
     """In-flight calibration of a satellite's gyro unit against its star tracker."""
 
 
+app.command("demo")(demo_command)
 app.command("simulate")(simulate_command)
 app.command("calibrate")(calibrate_command)
 app.command("filter")(filter_command)
