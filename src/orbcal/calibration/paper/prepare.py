@@ -1,0 +1,153 @@
+"""What every paper method needs from a dataset, computed once.
+
+1. Gyro increments (:func:`~orbcal.calibration.paper.propagate.gyro_increments`) and the
+   nominal mounting ``C_SG``.
+2. Star times corrected for the stated latency (``t − star_latency_s``).
+3. Star outliers: each star sample is compared with its ``±4`` neighbours carried to its
+   time by the gyro (:func:`~orbcal.calibration.paper.propagate.relative_gate_kernel`);
+   a sample whose median disagreement exceeds ``n_sigma`` robust σ on any axis (and at least
+   10″) is rejected and counted.
+4. Noise levels: from ``Dataset.spec`` where stated, else estimated from the data
+   (:mod:`orbcal.calibration.paper.noise`); both are kept in the diagnostics.
+5. A first pass of the observer (eq. 6, default gains) and the rest/motion segmentation it
+   allows (:mod:`orbcal.calibration.paper.windows`).
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from orbcal.calibration.paper.noise import estimate_gyro_arw, estimate_star_sigma
+from orbcal.calibration.paper.propagate import compensate, gyro_increments, propagate_at, relative_gate_kernel
+from orbcal.calibration.paper.windows import Segments, find_segments
+from orbcal.errors import DatasetError
+from orbcal.estimation.observer import ObserverHistory, design_observer_gains, run_observer
+from orbcal.units import ARCSEC
+
+__all__ = ["Prepared", "prepare", "DEFAULT_SETTLING_S", "DEFAULT_DAMPING"]
+
+DEFAULT_SETTLING_S = 30.0
+DEFAULT_DAMPING = 0.7
+_GATE_FLOOR = 10.0 * ARCSEC
+_ARW_FLOOR = 1e-10  # rad/√s
+_STAR_FLOOR = 1e-9  # rad
+
+
+@dataclass
+class Prepared:
+    """Dataset-derived inputs of the paper methods (all SI; frames in the names).
+
+    t_g, phi_G : gyro times (N,) and raw increments (N, 3) in G; phi_S : the same in S
+    (``C_SG φ_G``); t_s, q_IS : the star samples kept (latency-corrected times);
+    rejected : (Ns_in,) bool mask of the rejected input samples; arw : rad/√s;
+    star_sigma : (3,) rad per S axis; noise_source : ``"spec"`` or ``"estimated"`` per
+    quantity; observer : the first observer pass; segments : rest/motion.
+    """
+
+    C_GS: np.ndarray
+    t_g: np.ndarray
+    phi_G: np.ndarray
+    phi_S: np.ndarray
+    t_s: np.ndarray
+    q_IS: np.ndarray
+    rejected: np.ndarray
+    arw: float
+    star_sigma: np.ndarray
+    noise_source: dict
+    noise_estimated: dict
+    gap_s: float
+    observer: ObserverHistory | None = None
+    segments: Segments | None = None
+    warnings: list = field(default_factory=list)
+
+    @property
+    def C_SG(self):
+        return self.C_GS.T
+
+    @property
+    def rejected_star_samples(self) -> int:
+        return int(self.rejected.sum())
+
+    @property
+    def star_dt(self) -> float:
+        return float(np.median(np.diff(self.t_s)))
+
+    def star_gaps(self):
+        """``(K, 2)`` star-tracker gaps ``[t_before, t_after]`` longer than ``gap_s``."""
+        d = np.diff(self.t_s)
+        i = np.flatnonzero(d > self.gap_s)
+        return np.stack([self.t_s[i], self.t_s[i + 1]], axis=1) if len(i) else np.zeros((0, 2))
+
+    def base_diagnostics(self) -> dict:
+        return {
+            "rejected_star_samples": self.rejected_star_samples,
+            "noise": {"gyro_arw": self.arw, "star_sigma": self.star_sigma.tolist(),
+                      "source": dict(self.noise_source), "estimated": dict(self.noise_estimated)},
+        }
+
+
+def _gate(t_s, q_IS, t_g, phi_S, gap_s, n_sigma, half=4):
+    Q = propagate_at(t_g, phi_S, t_s)
+    med = np.empty((len(t_s), 3))
+    relative_gate_kernel(t_s, q_IS, Q, int(half), float(gap_s), med)
+    finite = np.all(np.isfinite(med), axis=1)
+    dev = np.abs(med)
+    sig = 1.4826 * np.median(dev[finite], axis=0) if finite.any() else np.full(3, np.inf)
+    thr = np.maximum(n_sigma * sig, _GATE_FLOOR)
+    return finite & np.any(dev > thr, axis=1)
+
+
+def prepare(ds, *, n_sigma_outlier=8.0, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAULT_DAMPING,
+            segment_window_s=10.0, rest_rate=1e-4) -> Prepared:
+    """Compute the :class:`Prepared` inputs of a :class:`~orbcal.telemetry.dataset.Dataset`."""
+    C_GS = np.asarray(ds.C_GS, float)
+    t_g, phi_G = gyro_increments(ds.gyro)
+    if len(t_g) < 10:
+        raise DatasetError(f"gyro: {len(t_g)} samples; the paper's methods need at least 10")
+    phi_S = compensate(t_g, phi_G, C_GS.T)
+    t_s = np.asarray(ds.star.t, float) - float(ds.star_latency_s or 0.0)
+    q_IS = np.asarray(ds.star.q_IS, float)
+    inside = (t_s >= t_g[0]) & (t_s <= t_g[-1])
+    if inside.sum() < 10:
+        raise DatasetError("star: fewer than 10 star-tracker samples within the gyro's time span")
+    t_s, q_IS = t_s[inside], q_IS[inside]
+    gap_s = 3.0 * float(np.median(np.diff(t_s)))
+    rejected = _gate(t_s, q_IS, t_g, phi_S, gap_s, n_sigma_outlier)
+    keep = ~rejected
+    warnings = []
+    if rejected.any():
+        warnings.append(f"{int(rejected.sum())} star-tracker samples rejected as outliers "
+                        f"(disagree with their neighbours through the gyro by > {n_sigma_outlier:g} σ)")
+    t_s, q_IS = np.ascontiguousarray(t_s[keep]), np.ascontiguousarray(q_IS[keep])
+
+    est = {"gyro_arw": estimate_gyro_arw(ds.gyro),
+           "star_sigma": estimate_star_sigma(t_s, q_IS, gap_s).tolist()}
+    spec = ds.spec
+    src = {}
+    if spec is not None and spec.gyro_arw is not None and spec.gyro_arw > 0:
+        arw, src["gyro_arw"] = float(spec.gyro_arw), "spec"
+    else:
+        arw, src["gyro_arw"] = float(est["gyro_arw"]), "estimated"
+    if spec is not None and spec.star_sigma is not None and np.all(np.asarray(spec.star_sigma) > 0):
+        star_sigma, src["star_sigma"] = np.asarray(spec.star_sigma, float).copy(), "spec"
+    else:
+        star_sigma, src["star_sigma"] = np.asarray(est["star_sigma"], float), "estimated"
+    # floors keep noise-free data (simulations) well posed; they are far below any real sensor
+    arw = max(arw, _ARW_FLOOR)
+    star_sigma = np.maximum(np.nan_to_num(star_sigma, nan=_STAR_FLOOR), _STAR_FLOOR)
+    if "estimated" in src.values():
+        warnings.append("sensor noise levels not stated in meta.json: estimated from the data "
+                        f"(gyro ARW {arw:.3g} rad/√s, star σ {np.array2string(star_sigma, precision=3)} rad)")
+
+    prep = Prepared(C_GS=C_GS, t_g=t_g, phi_G=phi_G, phi_S=phi_S, t_s=t_s, q_IS=q_IS, rejected=rejected,
+                    arw=arw, star_sigma=star_sigma, noise_source=src, noise_estimated=est, gap_s=gap_s,
+                    warnings=warnings)
+    K_A, K_D = design_observer_gains(settling_time_s, damping)
+    prep.observer = run_observer(t_g, phi_S, t_s, q_IS, K_A, K_D)
+    # the drift history for the segmentation, with the start transient replaced by the
+    # first settled value (2 settling times after the observer starts)
+    b_seg = prep.observer.b_S.copy()
+    k_set = min(np.searchsorted(t_g, t_s[0] + 2.0 * settling_time_s), len(t_g) - 1)
+    b_seg[:k_set] = b_seg[k_set]
+    prep.segments = find_segments(t_g, phi_S, b_seg, window_s=segment_window_s, rest_rate=rest_rate, arw=arw)
+    return prep

@@ -1,0 +1,194 @@
+"""Scale-factor errors from the turns in the data: the 360° manoeuvre (method "scale_factor").
+
+For every single-axis turn (:mod:`~orbcal.calibration.paper.turns`) about ``u`` (in S) the
+gyro, compensated with the given bias (and misalignment, if known), is propagated from a
+star-tracker attitude before the turn, and the error ``δ = log(conj(q_IS) ∘ q_prop)`` is
+read along ``u`` at the star samples of a window before (``pre``) and after (``post``) it.
+During a rotation about ``u`` the component ``u·δ`` is not rotated, and it grows as
+
+    u·δ(t) = (uᵀ E_S u) θ(t) + (u·Δb_S) t + noise,       E_S = C_SG E C_GS
+
+with ``θ`` the angle turned, ``u`` the axis of the star tracker's rates over the turn and
+``Δb`` the residual drift: the excess of rotation over the turn angle. With
+``y = mean_post(u·δ) − mean_pre(u·δ)``, ``Φ = mean_post θ − mean_pre θ`` (gyro angle) and
+``τ = mean_post t − mean_pre t``, the turn's estimate of the scale-factor error along the
+axis is ``k = −y/(Φ − y)`` (``Φ − y`` is the true angle). For ``g = C_GS u`` (the axis in G)
+``k = −gᵀ E g = Σ g_j² δK_j`` once the misalignment is compensated (or is skew-symmetric).
+A closed 360° turn cancels the cross-axis misalignment and bias to first order; other
+angles serve as well, since only ``u·δ`` is used.
+
+Noise per turn: star noise ``uᵀΣ_star u`` averaged over each window, the gyro's angle
+random walk between the windows (exact for the window weights), and the common residual
+bias ``(τ/Φ) g·ε_b`` (correlated between turns, from the bias covariance). The three
+``δK`` follow by generalised least squares over all turns, rows ``[g_x², g_y², g_z²]``, with
+the condition number of the normal matrix reported. An axis with no turn about it gets
+``δK = 0`` with σ = 0.1 and a warning.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+
+from orbcal.attitude.quaternion import qconj, qmul, quat_log
+from orbcal.calibration.paper._result import DIAGONAL, LARGE_B_VAR, LARGE_E_VAR, build_result
+from orbcal.calibration.paper.prepare import prepare
+from orbcal.calibration.paper.propagate import compensate, propagate_at
+from orbcal.calibration.paper.turns import find_turns
+from orbcal.estimation.star_rates import star_rates
+from orbcal.units import DEG
+
+__all__ = ["scale_factor_manoeuvres", "turn_measurement"]
+
+
+def turn_measurement(turn, t_s, q_IS, Q, theta, star_sigma, arw):
+    """``(y, Φ, τ, σ_white)`` of one turn (module docstring), or None without star samples.
+
+    ``Q`` (Ns, 4) is the compensated gyro attitude at the star times and ``theta`` (Ns, 3)
+    the cumulative compensated increments there (``u·Δθ`` is the angle turned).
+    """
+    ip0, ip1 = np.searchsorted(t_s, turn.pre)
+    iq0, iq1 = np.searchsorted(t_s, [turn.post[0], turn.post[1] + 1e-9])
+    if ip1 - ip0 < 3 or iq1 - iq0 < 3:
+        return None
+    sl = slice(ip0, iq1)
+    u = turn.u_S
+    G = qmul(qconj(Q[ip0]), Q[sl])
+    q_prop = qmul(q_IS[ip0], G)
+    z = quat_log(qmul(qconj(q_IS[sl]), q_prop)) @ u
+    th = (theta[sl] - theta[ip0]) @ u
+    a = np.zeros(iq1 - ip0)
+    a[: ip1 - ip0] = -1.0 / (ip1 - ip0)
+    a[iq0 - ip0:] = 1.0 / (iq1 - iq0)
+    y, Phi, tau = a @ z, a @ th, a @ t_s[sl]
+    Phi = Phi - y  # the true angle: the gyro's angle less its excess
+    tail = np.cumsum(a[::-1])[::-1]
+    var_rw = arw**2 * np.sum(np.diff(t_s[sl]) * tail[1:] ** 2)
+    var_star = float(u**2 @ np.asarray(star_sigma, float) ** 2) * np.sum(a**2)
+    return y, Phi, tau, np.sqrt(var_rw + var_star)
+
+
+def _star_axis(turn, prep, window_s=10.0):
+    """The turn with its axis from the star tracker's rates (the gyro's axis is tilted by
+    the misalignment it is to measure)."""
+    i0, i1 = np.searchsorted(prep.t_s, [turn.t_start, turn.t_end])
+    if i1 - i0 < 20:
+        return turn
+    r = star_rates(prep.t_s[i0:i1], prep.q_IS[i0:i1], window_s=window_s, centres="tiles", gap_s=prep.gap_s)
+    if len(r.t) < 3:
+        return turn
+    F = r.omega_S.T @ r.omega_S
+    u = np.linalg.eigh(F)[1][:, -1]
+    return replace(turn, u_S=u if u @ turn.u_S > 0 else -u)
+
+
+def scale_factor_manoeuvres(ds, bias_G, *, cov_bias=None, misalignment=None, dK_prior=None,
+                            min_angle=30.0 * DEG, axis_tol_deg=3.0, pad_s=30.0, prep=None):
+    """Scale-factor errors ``δK`` from the single-axis turns in the data.
+
+    Parameters
+    ----------
+    ds : Dataset
+    bias_G : ndarray (3,)
+        Zero drift to compensate (rad/s, in G), e.g. from :func:`zero_drift_observer`.
+    cov_bias : ndarray (3, 3), optional
+        Its covariance, carried into the σ of ``δK`` (default: zero).
+    misalignment : ndarray (3, 3), optional
+        A known ``δΨ`` (zero diagonal) to compensate first (second pass of the pipeline).
+    dK_prior : ndarray (3,), optional
+        A previous ``δK`` to compensate first; the turns then measure the residual
+        ``R = (I + E_c)⁻¹(I + E) − I`` of ``E_c = −δK_prior + δΨ``, and
+        ``E_jj = E_c,jj + R_jj (1 + E_c,jj)``. With both priors near the truth the
+        second-order terms of the misalignment (``½|E_⊥u|²`` per turn) vanish.
+    min_angle : float
+        Smallest turn angle used (rad).
+    axis_tol_deg, pad_s : see :func:`~orbcal.calibration.paper.turns.find_turns`.
+    prep : Prepared, optional
+
+    Returns
+    -------
+    CalibrationResult
+        Method ``"scale_factor"``: ``δK`` and its σ; the bias is the input (not estimated:
+        large σ); the off-diagonal of ``E`` is the input misalignment or zero (large σ).
+        Diagnostics: ``turns`` (per turn: times, axis in S and G, angle, ``estimate``
+        ``gᵀδK g`` and ``sigma``, ``gyro_axis`` the G axis it is about or None),
+        ``condition_number``, ``cov_dK``, ``cov_dK_b`` (3x3 cross-covariance with the bias)
+        and ``jac_dK_b`` (``∂δK̂/∂ε_b``).
+    """
+    prep = prepare(ds) if prep is None else prep
+    C_GS, C_SG = prep.C_GS, prep.C_SG
+    b_G = np.asarray(bias_G, float)
+    P_b = np.zeros((3, 3)) if cov_bias is None else np.asarray(cov_bias, float)
+    E_known = np.zeros((3, 3)) if misalignment is None else np.asarray(misalignment, float) * (1 - np.eye(3))
+    dK0 = np.zeros(3) if dK_prior is None else np.asarray(dK_prior, float)
+    E_known[np.diag_indices(3)] = -dK0
+    warnings = list(prep.warnings)
+    phi_S = compensate(prep.t_g, prep.phi_G, C_SG, b_G=b_G, E=E_known)
+    Q = propagate_at(prep.t_g, phi_S, prep.t_s)
+    cum = np.cumsum(phi_S, axis=0)
+    theta = np.stack([np.interp(prep.t_s, prep.t_g, cum[:, i]) for i in range(3)], axis=1)
+    turns, not_turns = find_turns(prep.segments, min_angle=min_angle, axis_tol_deg=axis_tol_deg, pad_s=pad_s)
+    rows, k, sw, J, per = [], [], [], [], []
+    for tr in turns:
+        tr = _star_axis(tr, prep)
+        m = turn_measurement(tr, prep.t_s, prep.q_IS, Q, theta, prep.star_sigma, prep.arw)
+        if m is None:
+            not_turns.append({"t_start": tr.t_start, "t_end": tr.t_end,
+                              "reason": "no star samples to compare"})
+            continue
+        y, Phi, tau, s_white = m
+        g = C_GS @ tr.u_S
+        Jb = (tau / Phi) * g  # k_i ∋ (τ/Φ) g·ε_b  (ε_b the bias estimate's error)
+        s_tot = np.sqrt((s_white / Phi) ** 2 + Jb @ P_b @ Jb)
+        rows.append(g**2)
+        k.append(-y / Phi)
+        sw.append(s_white / abs(Phi))
+        J.append(Jb)
+        ax = int(np.argmax(np.abs(g)))
+        per.append({"t_start": tr.t_start, "t_end": tr.t_end, "axis_S": tr.u_S, "axis_G": g, "angle": Phi,
+                    "estimate": -y / Phi, "sigma": s_tot,
+                    "gyro_axis": ax if abs(g[ax]) > np.cos(np.deg2rad(axis_tol_deg)) else None})
+    diag = prep.base_diagnostics()
+    diag.update({"turns": per, "not_turns": not_turns})
+    dK = np.zeros(3)
+    cov_dK = np.eye(3) * LARGE_E_VAR
+    cov_dK_b = np.zeros((3, 3))
+    if rows:
+        A, k, J = np.array(rows), np.array(k), np.array(J)
+        C = np.diag(np.array(sw) ** 2) + J @ P_b @ J.T
+        Ci = np.linalg.inv(C)
+        F = A.T @ Ci @ A
+        diag["condition_number"] = float(np.linalg.cond(F))
+        diag["condition_number_geometry"] = float(np.linalg.cond(A)) if len(A) >= 3 else np.inf
+        Fp = F + np.eye(3) / LARGE_E_VAR  # weak prior: δK ~ N(0, 0.1²)
+        cov_post = np.linalg.inv(Fp)
+        L = cov_post @ A.T @ Ci
+        scale = 1.0 - dK0  # E_jj = E_c,jj + R_jj (1 + E_c,jj), δK = −E_jj
+        dK = dK0 + scale * (L @ k)
+        L = scale[:, None] * L
+        cov_post = scale[:, None] * cov_post * scale[None, :]
+        determined = np.sqrt(np.diag(cov_post)) < 0.5 * np.sqrt(LARGE_E_VAR)
+        cov_dK = cov_post
+        jac_b = L @ J  # δK̂ ∋ (L J) ε_b
+        cov_dK_b = jac_b @ P_b
+        for j in np.flatnonzero(~determined):
+            warnings.append(f"scale_factor: no turn about gyro axis {'xyz'[j]}: δK_{'xyz'[j]} not determined")
+        dK[~determined] = 0.0
+        cov_dK[~determined, :] = 0.0
+        cov_dK[:, ~determined] = 0.0
+        cov_dK[~determined, ~determined] = LARGE_E_VAR
+        cov_dK_b[~determined] = 0.0
+        jac_b[~determined] = 0.0
+        diag["jac_dK_b"] = jac_b
+    else:
+        warnings.append("scale_factor: no single-axis turn found in the data; δK not determined")
+        diag["condition_number"] = np.inf
+    diag["cov_dK_b"] = cov_dK_b
+    diag["cov_dK"] = cov_dK
+    E = E_known.copy()
+    E[np.diag_indices(3)] = -dK
+    cov_E = np.eye(9) * LARGE_E_VAR
+    cov_E[np.ix_(DIAGONAL, DIAGONAL)] = cov_dK  # var(E_jj) = var(δK_j)
+    warnings.append("scale_factor: estimates δK only; the bias is the input and the misalignment is "
+                    "reported with a large σ")
+    return build_result("scale_factor", C_GS, b_G=b_G, cov_b=np.eye(3) * LARGE_B_VAR, E=E, cov_E=cov_E,
+                        warnings=warnings, diagnostics=diag)

@@ -1,0 +1,146 @@
+"""Zero drift by the observer of eq. (6), averaged over its steady state (method "observer").
+
+Steady-state rule. The observer's drift estimate is the gyro bias only at rest (in motion it
+also absorbs ``E ω``, e.g. 0.005 × 1 °/s ≈ 9e-5 rad/s), and only once the transients have
+decayed. The steady part is therefore the union of the rest intervals of
+:mod:`~orbcal.calibration.paper.windows`, each without its first ``exclusion × T_s``
+seconds (``T_s`` the observer's 2 % settling time, ``exclusion`` = 2: the error envelope
+``exp(−ζω_n t)`` falls by ``e⁻⁸``), without the first ``exclusion × T_s`` after the observer
+starts, and without star-tracker gaps and the ``exclusion × T_s`` after each. If the record
+has no rest at all (background mode in continuous motion), the steady part is everything
+after the start transient, with a warning that ``E ω`` biases the result.
+
+Average and 1σ. The bias is the time average of ``Δω̂`` over the steady part (in S, then
+``b_G = C_GS b_S``). Its covariance is from batch means: the steady part is cut into batches
+of ``L = 2.5 T_s`` (about ten correlation times ``1/(ζω_n)``), and ``cov = L · cov(batch
+means) / T``. It is never taken below the white-noise limit ``σ_v²/T`` of
+``references.md`` (the average of the estimate of a constant bias tends to ``σ_v/√T``).
+"""
+
+import numpy as np
+
+from orbcal.calibration.paper._result import build_result
+from orbcal.calibration.paper.prepare import DEFAULT_DAMPING, DEFAULT_SETTLING_S, prepare
+from orbcal.calibration.paper.windows import intersect_intervals
+from orbcal.estimation.observer import design_observer_gains, observer_steady_state_sigma, run_observer
+
+__all__ = ["zero_drift_observer", "steady_windows", "window_average"]
+
+
+def steady_windows(prep, settling_time_s, exclusion=2.0):
+    """Steady-state intervals ``(K, 2)`` of the observer estimate (module docstring)."""
+    t_ex = exclusion * settling_time_s
+    t0 = max(prep.t_s[0], prep.t_g[0]) + t_ex
+    t1 = min(prep.t_s[-1], prep.t_g[-1])
+    rest = prep.segments.rest.copy()
+    rest[:, 0] += t_ex
+    rest = rest[rest[:, 1] > rest[:, 0]]
+    good = np.array([[t0, t1]]) if t1 > t0 else np.zeros((0, 2))
+    # remove star gaps and the settling after each
+    for a, b in prep.star_gaps():
+        good = intersect_intervals(good, np.array([[-np.inf, a], [b + t_ex, np.inf]]))
+    return intersect_intervals(rest, good), intersect_intervals(good, good)
+
+
+def window_average(t, x, windows, batch_s):
+    """Time average of ``x`` (N, m) over ``windows`` and its batch-means covariance.
+
+    ``x[k]`` holds over ``(t[k-1], t[k]]``. Returns ``(mean, cov, T, n_batches)``; ``cov`` is
+    NaN with fewer than 2 batches.
+    """
+    t = np.asarray(t, float)
+    dt = np.concatenate([[0.0], np.diff(t)])
+    sel = np.zeros(len(t), bool)
+    for a, b in windows:
+        sel |= (t > a) & (t <= b)
+    sel &= np.all(np.isfinite(x), axis=1)
+    w = dt * sel
+    T = float(w.sum())
+    if T <= 0:
+        return np.full(x.shape[1], np.nan), np.full((x.shape[1],) * 2, np.nan), 0.0, 0
+    mean = (w[:, None] * np.where(sel[:, None], x, 0.0)).sum(0) / T
+    means, lens = [], []
+    for a, b in windows:
+        nb = int((b - a) // batch_s)
+        for i in range(nb):
+            lo = a + (b - a) * i / nb
+            hi = a + (b - a) * (i + 1) / nb
+            s = sel & (t > lo) & (t <= hi)
+            ws = w[s].sum()
+            if ws > 0:
+                means.append((w[s, None] * x[s]).sum(0) / ws)
+                lens.append(ws)
+    if len(means) < 2:
+        return mean, np.full((x.shape[1],) * 2, np.nan), T, len(means)
+    m = np.array(means)
+    L = float(np.mean(lens))
+    d = m - m.mean(0)
+    cov = L * (d.T @ d) / (len(m) - 1) / T
+    return mean, cov, T, len(m)
+
+
+def zero_drift_observer(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAULT_DAMPING, exclusion=2.0,
+                        prep=None):
+    """Gyro zero drift from the observer of eq. (6) (method ``"observer"``).
+
+    Parameters
+    ----------
+    ds : Dataset
+    settling_time_s, damping : float
+        Observer design (:func:`~orbcal.estimation.observer.design_observer_gains`).
+    exclusion : float
+        Settling times left out after the start, each motion and each star gap.
+    prep : Prepared, optional
+        Shared preprocessing (:func:`~orbcal.calibration.paper.prepare.prepare`).
+
+    Returns
+    -------
+    CalibrationResult
+        ``b`` and its 1σ; ``M`` not estimated (nominal, large σ). Diagnostics:
+        ``bias_history`` (``t`` (K,), ``b_hat`` (K, 3) in G, rad/s), ``steady_window``
+        ``(t_start, t_end)`` (the span of the steady part), ``steady_windows`` (K, 2),
+        gains, σ from batch means and from theory.
+    """
+    prep = prepare(ds) if prep is None else prep
+    K_A, K_D = design_observer_gains(settling_time_s, damping)
+    if settling_time_s == DEFAULT_SETTLING_S and damping == DEFAULT_DAMPING and prep.observer is not None:
+        hist = prep.observer
+    else:
+        hist = run_observer(prep.t_g, prep.phi_S, prep.t_s, prep.q_IS, K_A, K_D)
+    warnings = list(prep.warnings)
+    windows, after_start = steady_windows(prep, settling_time_s, exclusion)
+    mode = "rest"
+    if len(windows) == 0 or np.sum(windows[:, 1] - windows[:, 0]) < 2 * settling_time_s:
+        windows, mode = after_start, "background"
+        warnings.append("observer: no rest long enough in the data; the drift is averaged over motion "
+                        "and absorbs the scale-factor and misalignment terms E ω")
+    batch_s = 2.5 * settling_time_s
+    b_S, cov_S, T, nb = window_average(hist.t, hist.b_S, windows, batch_s)
+    cov_theory = np.eye(3) * prep.arw**2 / max(T, 1e-9)
+    if not np.all(np.isfinite(cov_S)) or nb < 10:
+        if T > 0:
+            warnings.append(f"observer: only {nb} batches in the steady part; 1σ from the noise model")
+        cov_S = cov_theory
+    else:
+        # never below the white-noise limit σ_v²/T, axis by axis
+        s = np.sqrt(np.maximum(np.diag(cov_S), np.diag(cov_theory)) / np.diag(cov_S))
+        cov_S = cov_S * np.outer(s, s)
+    C_GS = prep.C_GS
+    if not np.all(np.isfinite(b_S)):
+        b_G, cov_b = None, None
+        warnings.append("observer: no usable steady part; the drift is not determined")
+    else:
+        b_G, cov_b = C_GS @ b_S, C_GS @ cov_S @ C_GS.T
+    step = max(1, int(round(prep.star_dt / np.median(np.diff(prep.t_g)))))
+    ok = np.all(np.isfinite(hist.b_S), axis=1)
+    diag = prep.base_diagnostics()
+    diag.update({
+        "bias_history": {"t": hist.t[ok][::step], "b_hat": (hist.b_S[ok] @ C_GS.T)[::step]},
+        "steady_window": (float(windows[0, 0]), float(windows[-1, 1])) if len(windows) else (np.nan, np.nan),
+        "steady_windows": windows, "steady_mode": mode, "steady_duration_s": T, "n_batches": nb,
+        "gains": {"K_A": K_A, "K_Delta": K_D, "settling_time_s": settling_time_s, "damping": damping},
+        "sigma_per_sample": observer_steady_state_sigma(K_A, K_D, prep.star_sigma, prep.star_dt, prep.arw),
+        "sigma_theory_G": np.sqrt(np.diag(C_GS @ cov_theory @ C_GS.T)),
+    })
+    warnings.append("observer: estimates the zero drift only; M is reported nominal with a large σ")
+    return build_result("observer", C_GS, b_G=b_G, cov_b=cov_b, warnings=warnings, diagnostics=diag)
