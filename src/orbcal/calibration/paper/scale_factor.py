@@ -144,8 +144,9 @@ def scale_factor_manoeuvres(ds, bias_G, *, cov_bias=None, misalignment=None, dK_
         sw.append(s_white / abs(Phi))
         J.append(Jb)
         ax = int(np.argmax(np.abs(g)))
+        k0 = g**2 @ dK0  # the compensated part: the turn's full estimate is k0 + (1 − k0) k
         per.append({"t_start": tr.t_start, "t_end": tr.t_end, "axis_S": tr.u_S, "axis_G": g, "angle": Phi,
-                    "estimate": -y / Phi, "sigma": s_tot,
+                    "estimate": k0 + (1.0 - k0) * (-y / Phi), "sigma": s_tot * (1.0 - k0),
                     "gyro_axis": ax if abs(g[ax]) > np.cos(np.deg2rad(axis_tol_deg)) else None})
     diag = prep.base_diagnostics()
     diag.update({"turns": per, "not_turns": not_turns})

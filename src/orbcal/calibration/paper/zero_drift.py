@@ -14,7 +14,7 @@ Average and 1σ. The bias is the time average of ``Δω̂`` over the steady part
 ``b_G = C_GS b_S``). Its covariance is from batch means: the steady part is cut into batches
 of ``L = 2.5 T_s`` (about ten correlation times ``1/(ζω_n)``), and ``cov = L · cov(batch
 means) / T``. It is never taken below the white-noise limit ``σ_v²/T`` of
-``references.md`` (the average of the estimate of a constant bias tends to ``σ_v/√T``).
+``references.md`` in any direction (eigenvalues clipped) (the average of the estimate of a constant bias tends to ``σ_v/√T``).
 """
 
 import numpy as np
@@ -122,9 +122,9 @@ def zero_drift_observer(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAU
             warnings.append(f"observer: only {nb} batches in the steady part; 1σ from the noise model")
         cov_S = cov_theory
     else:
-        # never below the white-noise limit σ_v²/T, axis by axis
-        s = np.sqrt(np.maximum(np.diag(cov_S), np.diag(cov_theory)) / np.diag(cov_S))
-        cov_S = cov_S * np.outer(s, s)
+        # never below the white-noise limit σ_v²/T in any direction: clip the eigenvalues
+        val, vec = np.linalg.eigh(cov_S)
+        cov_S = (vec * np.maximum(val, prep.arw**2 / T)) @ vec.T
     C_GS = prep.C_GS
     if not np.all(np.isfinite(b_S)):
         b_G, cov_b = None, None
