@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from orbcal.dynamics.rigid_flex import core_inertia_inverse, deriv, energy, momentum_B, rk4_step
 from orbcal.attitude.quaternion import dcm_from_quat
+from orbcal.dynamics.rigid_flex import core_inertia_inverse, deriv, energy, momentum_B, rk4_step
 
 I_B = np.array([[10.0, 0.3, -0.2], [0.3, 12.0, 0.4], [-0.2, 0.4, 8.0]])
 DELTA = np.array([[0.9, 0.0, 0.3], [0.0, 0.7, 0.2]])

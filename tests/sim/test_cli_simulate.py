@@ -59,7 +59,8 @@ def test_simulate_writes_the_contract_files(tmp_path):
 def test_same_scenario_and_seed_give_identical_files(tmp_path):
     sc = _write(tmp_path, SHORT)
     for name in ("a", "b"):
-        assert runner.invoke(app, ["simulate", str(sc), "--out", str(tmp_path / name), "--format", "parquet"]).exit_code == 0
+        args = ["simulate", str(sc), "--out", str(tmp_path / name), "--format", "parquet"]
+        assert runner.invoke(app, args).exit_code == 0
     for f in ("gyro.parquet", "star.parquet", "truth.parquet", "truth.json", "meta.json"):
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
 

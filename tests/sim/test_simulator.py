@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from orbcal.attitude.quaternion import attitude_error, dcm_from_quat, qmul, quat_log
+from orbcal.attitude.quaternion import attitude_error, dcm_from_quat, qconj, qmul, quat_log
 from orbcal.scenario import build_params, scenario_from_dict
 from orbcal.sensors.allan import allan_deviation
 from orbcal.sim.simulator import simulate
@@ -116,8 +116,7 @@ def test_controller_settles_a_slew_within_its_design_time(paper):
     after = r.t_gyro >= t_end_slew + t_settle
     assert np.max(err[after]) < 2e-5  # rad: flexible modes and gravity gradient only
     # and the slew really happened
-    assert np.linalg.norm(quat_log(qmul(np.array([1.0, 0, 0, 0]) * 0 + r.q_IB[0] * [1, -1, -1, -1], r.q_IB[-1]))) \
-        == pytest.approx(30 * DEG, abs=1e-3)
+    assert np.linalg.norm(quat_log(qmul(qconj(r.q_IB[0]), r.q_IB[-1]))) == pytest.approx(30 * DEG, abs=1e-3)
 
 
 def test_star_tracker_outages_follow_the_exclusion_angles(paper):

@@ -1,7 +1,7 @@
 """``orbcal simulate``: a scenario (file or built-in) to a telemetry dataset with truth."""
 
 import time
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -13,7 +13,7 @@ from orbcal.errors import OrbcalInputError
 __all__ = ["simulate_command"]
 
 
-class Format(str, Enum):
+class Format(StrEnum):
     csv = "csv"
     parquet = "parquet"
 

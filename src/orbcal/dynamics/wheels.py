@@ -12,8 +12,9 @@ from orbcal._jit import jit
 __all__ = ["allocation_matrix", "allocate_into", "pyramid_axes"]
 
 
-def pyramid_axes(n=4, elevation_rad=np.deg2rad(35.26)):
-    """Spin axes (3, n) of ``n`` wheels in a pyramid about +z, azimuths 45° + k 360°/n."""
+def pyramid_axes(n=4, elevation_rad=0.6154):
+    """Spin axes (3, n) of ``n`` wheels in a pyramid about +z, azimuths 45° + k 360°/n, at
+    ``elevation_rad`` (default 35.26°) above the x-y plane."""
     az = np.deg2rad(45.0) + 2 * np.pi * np.arange(n) / n
     return np.stack([np.cos(az) * np.cos(elevation_rad), np.sin(az) * np.cos(elevation_rad),
                      np.full(n, np.sin(elevation_rad))])

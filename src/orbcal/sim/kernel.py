@@ -23,7 +23,8 @@ from orbcal.dynamics.wheels import allocate_into
 from orbcal.estimation.mekf import mekf_propagate, mekf_update
 from orbcal.guidance.segments import reference_eval
 
-__all__ = ["simulate_kernel", "initial_float_state", "KNOWLEDGE_TRUTH", "KNOWLEDGE_SENSORS", "KNOWLEDGE_KALMAN", "FS_SIZE"]
+__all__ = ["simulate_kernel", "initial_float_state", "KNOWLEDGE_TRUTH", "KNOWLEDGE_SENSORS", "KNOWLEDGE_KALMAN",
+           "FS_SIZE"]
 
 KNOWLEDGE_TRUTH = 0
 KNOWLEDGE_SENSORS = 1  # star tracker, propagated with the (corrected) gyro between samples
@@ -134,9 +135,10 @@ def simulate_kernel(
             for i in range(3):
                 m_meas[i] += bias[i] + gm[i]
             if k > 0:
-                phi[0] = 0.5 * (m_prev[0] + m_meas[0]) * dt + dt * dt / 12.0 * (m_prev[1] * m_meas[2] - m_prev[2] * m_meas[1])
-                phi[1] = 0.5 * (m_prev[1] + m_meas[1]) * dt + dt * dt / 12.0 * (m_prev[2] * m_meas[0] - m_prev[0] * m_meas[2])
-                phi[2] = 0.5 * (m_prev[2] + m_meas[2]) * dt + dt * dt / 12.0 * (m_prev[0] * m_meas[1] - m_prev[1] * m_meas[0])
+                c = dt * dt / 12.0  # coning: (1/12) ω_k × ω_k+1 Δt²
+                phi[0] = 0.5 * (m_prev[0] + m_meas[0]) * dt + c * (m_prev[1] * m_meas[2] - m_prev[2] * m_meas[1])
+                phi[1] = 0.5 * (m_prev[1] + m_meas[1]) * dt + c * (m_prev[2] * m_meas[0] - m_prev[0] * m_meas[2])
+                phi[2] = 0.5 * (m_prev[2] + m_meas[2]) * dt + c * (m_prev[0] * m_meas[1] - m_prev[1] * m_meas[0])
                 qpropagate_inplace(acc_q, phi)
             for i in range(3):
                 m_prev[i] = m_meas[i]

@@ -66,7 +66,7 @@ def kinematic_dataset(segments, *, rng, q_IB0=(1.0, 0, 0, 0), b_G=(0, 0, 0), M=N
         # exact increments of a single-axis profile: rotation vector of the body motion
         # over each interval, mapped by M (first order in the errors), plus bias and ARW
         q_g, _, _ = reference_series(table, t_g)
-        from orbcal.attitude.quaternion import quat_log, qconj
+        from orbcal.attitude.quaternion import qconj, quat_log
         dth_B = np.zeros((t_g.size, 3))
         dth_B[1:] = quat_log(qmul(qconj(q_g[:-1]), q_g[1:]))
         dth_G = dth_B @ C_SB.T @ M.T

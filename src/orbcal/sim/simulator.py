@@ -10,11 +10,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from orbcal.attitude.quaternion import dcm_from_quat, sign_continuous
+from orbcal.estimation.mekf import WORK_SHAPE
 from orbcal.guidance.segments import SegmentTable, build_segments
 from orbcal.scenario.builder import SimParams, manoeuvre_list
-from orbcal.estimation.mekf import WORK_SHAPE
 from orbcal.sim.kernel import (
-    FS_GM, IS_SEG, KNOWLEDGE_KALMAN, KNOWLEDGE_SENSORS, KNOWLEDGE_TRUTH, initial_float_state,
+    FS_GM,
+    IS_SEG,
+    KNOWLEDGE_KALMAN,
+    KNOWLEDGE_SENSORS,
+    KNOWLEDGE_TRUTH,
+    initial_float_state,
     simulate_kernel,
 )
 from orbcal.telemetry.dataset import Dataset, GyroStream, SensorSpec, StarStream, Truth
