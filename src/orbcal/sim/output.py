@@ -19,7 +19,8 @@ def write_simulation(result: SimResult, out_dir, *, fmt="csv") -> Path:
     ``valid = 0`` and NaN quaternions. ``meta.json``'s ``gyro_rrw`` is the rate random walk
     that describes the bias's wander: the configured RRW together with the Gauss-Markov bias
     instability's short-term equivalent ``σ √(2/τ)`` (the model an estimator should assume).
-    ``truth.csv`` holds the bias history ``bx, by, bz`` when the bias varies, and ``m00 … m22`` when ``M`` varies (thermal term).
+    ``truth.csv`` holds the bias history ``bx, by, bz`` when the bias varies, and
+    ``m00 … m22`` when ``M`` varies (thermal term).
     """
     out = Path(out_dir)
     p = result.params
