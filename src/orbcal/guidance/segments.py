@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from orbcal._jit import jit
-from orbcal.attitude.quaternion import qmul, quat_exp, quat_log, qconj, qnormalize
+from orbcal.attitude.quaternion import qconj, qmul, qnormalize, quat_exp, quat_log
 from orbcal.guidance.profile import trapezoid_eval, trapezoid_timing
 
 __all__ = ["Manoeuvre", "SegmentTable", "build_segments", "reference_eval", "reference_series"]
