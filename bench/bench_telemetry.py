@@ -1,7 +1,8 @@
 """Write and read time of a 24-hour synthetic dataset, CSV and Parquet (not a test).
 
-Gyro 10 Hz (864,000 rows), star tracker 5 Hz (432,000 rows), truth 10 Hz with 20 columns
-(t, q0..q3, wx..wz, bx..bz, m00..m22 less three). Run: ``.venv/bin/python bench/bench_telemetry.py``.
+Gyro 10 Hz (864,000 rows), star tracker 5 Hz (432,000 rows), truth 10 Hz with 8 columns
+(t, q0..q3, wx..wz) and with 20 (+ bx..bz, m00..m22 less three). All values carry 17
+significant digits, as simulated telemetry does. Run: ``.venv/bin/python bench/bench_telemetry.py``.
 """
 
 import sys
@@ -15,8 +16,9 @@ from orbcal.telemetry.reader import read_dataset
 from orbcal.telemetry.writer import write_dataset
 
 
-def synthetic_day(seed: int = 0) -> dict:
-    """Arrays for ``write_dataset``: a slow tumble with noise (values only need realistic digits)."""
+def synthetic_day(seed: int = 0, truth_columns: int = 20) -> dict:
+    """Arrays for ``write_dataset``: a slow tumble with noise (values only need realistic digits);
+    a truth table of ``truth_columns`` columns (8: t, q0..q3, wx..wz; up to 20 with the history)."""
     rng = np.random.default_rng(seed)
     t_g = np.arange(1, 864_001) * 0.1
     t_s = np.arange(432_000) * 0.2
@@ -28,7 +30,7 @@ def synthetic_day(seed: int = 0) -> dict:
     q[::7] *= -1.0
     truth_table = {"t": t_g}
     for name in ("q0", "q1", "q2", "q3", "wx", "wy", "wz", "bx", "by", "bz",
-                 "m00", "m01", "m02", "m10", "m11", "m12", "m20", "m21", "m22"):
+                 "m00", "m01", "m02", "m10", "m11", "m12", "m20", "m21", "m22")[: truth_columns - 1]:
         truth_table[name] = rng.standard_normal(len(t_g))
     truth = {"gyro_bias": [1e-4, 2e-4, 3e-4], "gyro_matrix": np.eye(3).tolist(),
              "scale_factor_error": [0.0, 0.0, 0.0], "misalignment": np.zeros((3, 3)).tolist(),
@@ -40,22 +42,23 @@ def synthetic_day(seed: int = 0) -> dict:
 
 
 def main() -> int:
-    arrays = synthetic_day()
     with tempfile.TemporaryDirectory() as tmp:
-        for fmt in ("csv", "parquet"):
-            folder = Path(tmp) / fmt
-            t0 = time.perf_counter()
-            write_dataset(folder, fmt=fmt, **arrays)
-            t_write = time.perf_counter() - t0
-            size = sum(p.stat().st_size for p in folder.iterdir()) / 1e6
-            t0 = time.perf_counter()
-            read_dataset(folder, load_truth=False)
-            t_read = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            read_dataset(folder)
-            t_read_truth = time.perf_counter() - t0
-            print(f"{fmt:8s} write {t_write:6.2f} s   read {t_read:6.2f} s   read with truth "
-                  f"{t_read_truth:6.2f} s   ({size:.0f} MB)")
+        for n_truth in (8, 20):
+            arrays = synthetic_day(truth_columns=n_truth)
+            for fmt in ("csv", "parquet"):
+                folder = Path(tmp) / f"{fmt}{n_truth}"
+                t0 = time.perf_counter()
+                write_dataset(folder, fmt=fmt, **arrays)
+                t_write = time.perf_counter() - t0
+                size = sum(p.stat().st_size for p in folder.iterdir()) / 1e6
+                t0 = time.perf_counter()
+                read_dataset(folder, load_truth=False)
+                t_read = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                read_dataset(folder)
+                t_read_truth = time.perf_counter() - t0
+                print(f"{fmt:8s} truth {n_truth:2d} columns: write {t_write:5.2f} s   read gyro+star "
+                      f"{t_read:5.2f} s   read with truth {t_read_truth:5.2f} s   ({size:.0f} MB)")
     return 0
 
 

@@ -7,9 +7,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from telemetry_cases import GYRO_CSV, STAR_CSV, STAR_Q, make, replace_line
+from telemetry_cases import GYRO_CSV, STAR_CSV, STAR_Q, make, rejects, replace_line
 
-from orbcal.telemetry import _csv
+from orbcal.errors import DatasetError
+from orbcal.telemetry import _csv, _csv_fallback
 from orbcal.telemetry._streams import GYRO_SPEC, STAR_SPEC
 from orbcal.telemetry.reader import read_dataset
 
@@ -20,7 +21,7 @@ def _no_slow_path(monkeypatch):
     def fail(*args, **kwargs):
         raise AssertionError("the string-based fallback ran on a clean file")
 
-    monkeypatch.setattr(_csv, "_slow", fail)
+    monkeypatch.setattr(_csv, "_fallback", fail)
 
 
 def test_clean_dataset(tmp_path, monkeypatch):
@@ -214,21 +215,74 @@ def test_integer_parquet_time(tmp_path):
     assert np.array_equal(d.gyro.t, [0.0, 1.0, 2.0])
 
 
-def test_fast_and_slow_paths_agree(tmp_path):
+def _all_paths(path, spec):
+    """The table as the fast path, the pyarrow string pass and the Python csv pass read it."""
+    header = path.read_text().splitlines()[0].split(",")
+    cols = spec.columns(header, path.name)
+    has_valid = "valid" in cols
+    return [_csv.read_csv_table(path, spec),
+            _csv_fallback.from_arrow_strings(path, path.name, header, header, cols, has_valid),
+            _csv_fallback.from_python_csv(path.read_bytes(), path.name, header, header, cols, has_valid)]
+
+
+def test_fast_and_fallback_paths_agree(tmp_path):
     gyro = replace_line(GYRO_CSV, 4, "0.2,nan,-2e-3, 3e-4")
     gyro = replace_line(gyro, 7, "0.5,,1e300,-0")
+    gyro = replace_line(gyro, 9, ",,,")  # blank
+    folder = make(tmp_path, gyro=gyro + "\n")
+    for path, spec in ((folder / "gyro.csv", GYRO_SPEC), (folder / "star.csv", STAR_SPEC)):
+        fast, arrow, python = _all_paths(path, spec)
+        for other in (arrow, python):
+            assert np.array_equal(fast.rows, other.rows) and np.array_equal(fast.invalid, other.invalid)
+            for c in fast.columns:
+                assert np.array_equal(fast.columns[c].view(np.int64), other.columns[c].view(np.int64)), c
+
+
+def test_fallback_paths_agree_on_damaged_rows(tmp_path):
+    gyro = "t,valid,wx,wy,wz\n" + "".join(f"{0.1 * k:.1f},1,{1e-3 * k},2e-3,3e-4\n" for k in range(11))
+    gyro = replace_line(gyro, 3, "0.1,0,x,y,z")
+    gyro = replace_line(gyro, 5, "0.3,0")
+    gyro = replace_line(gyro, 6, "0.4,0,1,2,3,extra")
+    gyro = replace_line(gyro, 7, "")
+    gyro = replace_line(gyro, 8, " 0.6 , 1 , +1.5E-3 ,INF,-nan")
     path = make(tmp_path, gyro=gyro) / "gyro.csv"
-    fast = _csv.read_csv_table(path, GYRO_SPEC)
-    header = GYRO_CSV.splitlines()[0].split(",")
-    slow = _csv._slow(path.read_bytes(), "gyro.csv", header, header, ["t", "wx", "wy", "wz"], False)
-    for c in ("t", "wx", "wy", "wz"):
-        assert np.array_equal(fast.columns[c], slow.columns[c], equal_nan=True)
-    assert np.array_equal(fast.rows, slow.rows) and np.array_equal(fast.invalid, slow.invalid)
-    star_path = tmp_path / "star.csv"
-    fast = _csv.read_csv_table(star_path, STAR_SPEC)
-    header = STAR_CSV.splitlines()[0].split(",")
-    slow = _csv._slow(star_path.read_bytes(), "star.csv", header, header, header, True)
-    assert all(np.array_equal(fast.columns[c], slow.columns[c]) for c in header)
+    header = ["t", "valid", "wx", "wy", "wz"]
+    cols = ["t", "wx", "wy", "wz", "valid"]
+    arrow = _csv_fallback.from_arrow_strings(path, "gyro.csv", header, header, cols, True)
+    python = _csv_fallback.from_python_csv(path.read_bytes(), "gyro.csv", header, header, cols, True)
+    assert np.array_equal(arrow.rows, [2, 3, 4, 5, 6, 8, 9, 10, 11, 12])
+    for tab in (arrow, python):
+        assert np.array_equal(tab.rows, arrow.rows)
+        assert np.array_equal(tab.invalid, [False, True, False, True, True] + [False] * 5)
+        assert tab.columns["wx"][5] == 1.5e-3 and tab.columns["wy"][5] == np.inf
+        for c in cols:
+            assert np.array_equal(tab.columns[c], arrow.columns[c], equal_nan=True), c
+
+
+@pytest.mark.parametrize("line, expected", [
+    ("0.3,abc,0,0,1", "gyro.csv line 5: column 'wx' is 'abc', expected a number"),
+    ("0.3,0,0", "gyro.csv line 5: truncated line (3 of 5 cells), expected a full row"),
+    ("0.3,0,0,0,1,1", "gyro.csv line 5: 6 cells, expected 5 as in the header"),
+    ("0.3,0,0,0,x", "gyro.csv line 5: column 'valid' is 'x', expected 0 or 1"),
+    ("0.3,0,0,0,", "gyro.csv line 5: column 'valid' is empty, expected 0 or 1"),
+])
+def test_fallback_paths_agree_on_errors(tmp_path, line, expected):
+    gyro = "t,wx,wy,wz,valid\n" + "".join(f"{0.1 * k:.1f},{1e-3 * k},2e-3,3e-4,1\n" for k in range(11))
+    gyro = replace_line(replace_line(gyro, 3, "0.1,x,y,z,0"), 5, line)
+    path = make(tmp_path, gyro=gyro) / "gyro.csv"
+    header = ["t", "wx", "wy", "wz", "valid"]
+    for read in (lambda: _csv.read_csv_table(path, GYRO_SPEC),
+                 lambda: _csv_fallback.from_python_csv(path.read_bytes(), "gyro.csv", header, header,
+                                                       header, True)):
+        with pytest.raises(DatasetError) as info:
+            read()
+        assert str(info.value) == expected
+
+
+def test_quoted_newline_uses_the_python_pass(tmp_path):
+    gyro = 't,wx,wy,wz,note\n0,1,2,3,"two\nlines"\n0.5,1,2,3,x\n1,1,2,oops,y\n'
+    msg = rejects(make(tmp_path, gyro=gyro), "gyro.csv line 5: column 'wz' is 'oops'")
+    assert msg
 
 
 def test_truth_loaded_with_history(tmp_path):

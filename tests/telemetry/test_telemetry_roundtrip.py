@@ -134,3 +134,17 @@ def test_writer_rejects_bad_arguments(tmp_path, kw, fragment):
     with pytest.raises(ValueError, match=None) as info:
         write_dataset(tmp_path, gyro_t=[0.0, 1.0, 2.0], star_t=[0.0], q_IS=[[1.0, 0, 0, 0]], **kw)
     assert fragment in str(info.value)
+
+
+def test_parallel_csv_chunks_equal_one_pass(tmp_path, monkeypatch):
+    from orbcal.telemetry import _csv
+
+    x = _hard_floats(np.random.default_rng(2), (100, 3))
+    columns = {"t": np.arange(100.0), "wx": x[:, 0], "wy": x[:, 1], "wz": x[:, 2]}
+    monkeypatch.setattr(_csv.os, "cpu_count", lambda: 1)
+    _csv.write_csv_table(tmp_path / "one.csv", columns)
+    monkeypatch.setattr(_csv.os, "cpu_count", lambda: 3)
+    monkeypatch.setattr(_csv, "_WRITE_CHUNK", 7)
+    _csv.write_csv_table(tmp_path / "chunked.csv", columns)
+    assert (tmp_path / "one.csv").read_bytes() == (tmp_path / "chunked.csv").read_bytes()
+    assert len((tmp_path / "one.csv").read_text().splitlines()) == 101

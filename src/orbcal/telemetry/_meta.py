@@ -62,9 +62,11 @@ def read_json_object(path: Path) -> dict:
     """A JSON file holding an object; :class:`DatasetError` naming the file otherwise."""
     name = path.name
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a BOM is allowed
     except UnicodeDecodeError as exc:
         raise DatasetError(f"{name}: not JSON (bytes that are not UTF-8 text)") from exc
+    except OSError as exc:
+        raise DatasetError(f"{name}: cannot read the file ({exc.strerror or exc})") from exc
     try:
         obj = json.loads(text)
     except json.JSONDecodeError as exc:

@@ -25,7 +25,7 @@ from orbcal.errors import DatasetError
 
 __all__ = [
     "TableSpec", "RawTable", "TableFormat", "register_table_format", "table_formats",
-    "table_format", "find_table", "valid_mask", "format_value", "format_cell", "VALID",
+    "table_format", "find_table", "read_table", "valid_mask", "format_value", "format_cell", "VALID",
 ]
 
 VALID = "valid"
@@ -161,6 +161,14 @@ def find_table(folder: Path, kind: str, *, required: bool = True) -> tuple[Path,
             raise DatasetError(f"{names[0]}: missing file (expected {' or '.join(names)} in {folder})")
         return None
     return found[0]
+
+
+def read_table(path: Path, fmt: TableFormat, spec: TableSpec) -> RawTable:
+    """``fmt.read(path, spec)``, with an unreadable file (permissions, I/O) a DatasetError."""
+    try:
+        return fmt.read(path, spec)
+    except OSError as exc:
+        raise DatasetError(f"{path.name}: cannot read the file ({exc.strerror or exc})") from exc
 
 
 def format_value(x: float) -> str:

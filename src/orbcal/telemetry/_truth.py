@@ -17,7 +17,7 @@ import numpy as np
 from orbcal.errors import DatasetError
 from orbcal.telemetry._meta import number_array, read_json_object
 from orbcal.telemetry._streams import QUAT_COLUMNS, RATE_COLUMNS, check_increasing
-from orbcal.telemetry._tables import TableSpec, find_table
+from orbcal.telemetry._tables import TableSpec, find_table, read_table
 from orbcal.telemetry.dataset import Truth
 
 __all__ = ["TRUTH_SPEC", "TRUTH_TABLE_COLUMNS", "read_truth"]
@@ -62,7 +62,7 @@ def read_truth(folder: Path) -> tuple[Truth | None, list[str]]:
     kw = {}
     if table is not None:
         path, fmt = table
-        tab = fmt.read(path, TRUTH_SPEC)
+        tab = read_table(path, fmt, TRUTH_SPEC)
         t = tab.columns["t"]
         if not np.isfinite(t).all():
             i = int(np.flatnonzero(~np.isfinite(t))[0])

@@ -16,7 +16,7 @@ import numpy as np
 from orbcal.errors import DatasetError
 from orbcal.telemetry._meta import Meta, read_meta
 from orbcal.telemetry._streams import GYRO_SPEC, STAR_SPEC, gyro_stream, star_stream
-from orbcal.telemetry._tables import find_table
+from orbcal.telemetry._tables import find_table, read_table
 from orbcal.telemetry._tables import format_value as _fmt
 from orbcal.telemetry._truth import read_truth
 from orbcal.telemetry.dataset import Dataset
@@ -54,8 +54,9 @@ def read_dataset(folder, *, load_truth: bool = True) -> Dataset:
     meta = read_meta(meta_path) if meta_path.is_file() else Meta()
     gyro_path, gyro_fmt = find_table(folder, "gyro")
     star_path, star_fmt = find_table(folder, "star")
-    gyro, rejected_gyro, warn_gyro = gyro_stream(gyro_fmt.read(gyro_path, GYRO_SPEC))
-    star, rejected_star, warn_star = star_stream(star_fmt.read(star_path, STAR_SPEC), meta.star_latency_s)
+    gyro, rejected_gyro, warn_gyro = gyro_stream(read_table(gyro_path, gyro_fmt, GYRO_SPEC))
+    star, rejected_star, warn_star = star_stream(read_table(star_path, star_fmt, STAR_SPEC),
+                                                 meta.star_latency_s)
     _check_overlap(gyro.t, star.t, gyro_path.name, star_path.name, meta.star_latency_s)
     truth, warn_truth = read_truth(folder) if load_truth else (None, [])
     return Dataset(
