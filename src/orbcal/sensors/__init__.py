@@ -1,6 +1,6 @@
-"""Sensor models and their characterisation. The gyro (eqs. 1, 3) and star-tracker
-(eqs. 2, 4) sampling runs inside the simulation kernel (:mod:`orbcal.sim.kernel`);
-:mod:`orbcal.sensors.allan` characterises noise records."""
+"""Sensor models and their characterisation: the gyro (eqs. 1, 3, :mod:`orbcal.sensors.gyro`)
+and the star tracker (eqs. 2, 4, :mod:`orbcal.sensors.star_tracker`) as numba functions the
+simulation kernel calls; :mod:`orbcal.sensors.allan` characterises noise records."""
 
 from orbcal.sensors.allan import allan_deviation, arw_from_allan, rrw_from_allan
 

@@ -11,7 +11,6 @@ torque (computed at the gyro samples: it changes on the orbit's time scale); the
 limits are checked at every step; then one RK4 step.
 """
 
-import math
 
 import numpy as np
 
@@ -22,6 +21,8 @@ from orbcal.dynamics.rigid_flex import rk4_step
 from orbcal.dynamics.wheels import allocate_into
 from orbcal.estimation.mekf import mekf_propagate, mekf_update
 from orbcal.guidance.segments import reference_eval
+from orbcal.sensors.gyro import bias_step, gyro_matrix_into, increment_sample_into, rate_sample_into
+from orbcal.sensors.star_tracker import star_fix_valid, star_sample_into
 
 __all__ = ["simulate_kernel", "initial_float_state", "KNOWLEDGE_TRUTH", "KNOWLEDGE_SENSORS", "KNOWLEDGE_KALMAN",
            "FS_SIZE"]
@@ -29,14 +30,6 @@ __all__ = ["simulate_kernel", "initial_float_state", "KNOWLEDGE_TRUTH", "KNOWLED
 KNOWLEDGE_TRUTH = 0
 KNOWLEDGE_SENSORS = 1  # star tracker, propagated with the (corrected) gyro between samples
 KNOWLEDGE_KALMAN = 2  # the onboard MEKF (attitude + residual bias) on the corrected gyro
-
-
-@jit
-def _gyro_matrix(M0, M_amp, w_M, phase, t, out):
-    s = math.sin(w_M * t + phase)
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = M0[i, j] + M_amp[i, j] * s
 
 
 @jit
@@ -98,7 +91,6 @@ def simulate_kernel(
     dw_RB = np.zeros(3)
     q_RB = np.zeros(4)
     q_Rc = np.zeros(4)
-    dth = np.zeros(3)
     w_S = np.zeros(3)
     Mt = np.zeros((3, 3))
     m_meas = np.zeros(3)
@@ -129,7 +121,7 @@ def simulate_kernel(
         w_B = y[4:7]
         if increments:
             # integrate the noise-free measured rate M ω_S + b over the step (trapezoid + coning)
-            _gyro_matrix(M0, M_amp, w_M, phase_M, t, Mt)
+            gyro_matrix_into(M0, M_amp, w_M, phase_M, t, Mt)
             _matvec(C_SB_act, w_B, w_S)
             _matvec(Mt, w_S, m_meas)
             for i in range(3):
@@ -154,48 +146,25 @@ def simulate_kernel(
 
         if gyro_due:
             # ---- gyro sample: ω*_G = M ω_S + b + noise (eqs. 1, 3) ----
-            _gyro_matrix(M0, M_amp, w_M, phase_M, t, Mt)
+            gyro_matrix_into(M0, M_amp, w_M, phase_M, t, Mt)
             if ig > 0:
-                for i in range(3):
-                    bias[i] += rw_steps[ig, i]
-                    gm[i] = gm_phi * gm[i] + gm_noise[ig, i]
+                bias_step(bias, gm, rw_steps[ig], gm_phi, gm_noise[ig])
             for i in range(3):
                 bias_out[ig, i] = bias[i] + gm[i]
                 for j in range(3):
                     M_out[ig, i * 3 + j] = Mt[i, j]
             if increments:
                 if ig == 0:
-                    dth[0] = 0.0
-                    dth[1] = 0.0
-                    dth[2] = 0.0
-                else:
-                    a0 = acc_q[0]
-                    s = math.sqrt(acc_q[1] ** 2 + acc_q[2] ** 2 + acc_q[3] ** 2)
-                    kk = 2.0 * math.atan2(s, a0) / s if s > 1e-12 else 2.0
                     for i in range(3):
-                        dth[i] = kk * acc_q[i + 1] + gyro_noise[ig, i]
-                acc_q[0] = 1.0
-                acc_q[1] = 0.0
-                acc_q[2] = 0.0
-                acc_q[3] = 0.0
-                for i in range(3):
-                    v = dth[i]
-                    if quant > 0.0:
-                        v += quant_res[i]
-                        qv = quant * math.floor(v / quant + 0.5)
-                        quant_res[i] = v - qv
-                        v = qv
-                    gyro_out[ig, i] = v
+                        gyro_out[ig, i] = 0.0
+                    acc_q[0] = 1.0
+                    acc_q[1] = 0.0
+                    acc_q[2] = 0.0
+                    acc_q[3] = 0.0
+                else:
+                    increment_sample_into(acc_q, gyro_noise[ig], quant, quant_res, gyro_out[ig])
             else:
-                _matvec(C_SB_act, w_B, w_S)
-                _matvec(Mt, w_S, m_meas)
-                for i in range(3):
-                    v = m_meas[i] + bias[i] + gm[i] + gyro_noise[ig, i]
-                    if quant > 0.0:
-                        v = quant * math.floor(v / quant + 0.5)
-                    if sat > 0.0:
-                        v = min(max(v, -sat), sat)
-                    gyro_out[ig, i] = v
+                rate_sample_into(Mt, C_SB_act, w_B, bias, gm, gyro_noise[ig], quant, sat, gyro_out[ig])
             for i in range(4):
                 truth_q[ig, i] = y[i]
             for i in range(3):
@@ -252,21 +221,10 @@ def simulate_kernel(
 
         if star_due:
             # ---- star tracker: q_IS = q_IB ⊗ q_BS_actual ⊗ exp(δξ) (eqs. 2, 4) ----
-            qmul_into(y[0:4], q_BS_act, q_IS)
-            qpropagate_inplace(q_IS, star_noise[js])
+            star_sample_into(y[0:4], q_BS_act, star_noise[js], q_IS)
             for i in range(4):
                 star_q[js, i] = q_IS[i]
-            # boresight in I and exclusions
-            bx = 2.0 * (q_IS[1] * q_IS[3] + q_IS[0] * q_IS[2])
-            by = 2.0 * (q_IS[2] * q_IS[3] - q_IS[0] * q_IS[1])
-            bz = 1.0 - 2.0 * (q_IS[1] * q_IS[1] + q_IS[2] * q_IS[2])
-            ok = True
-            if bx * sun_I[0] + by * sun_I[1] + bz * sun_I[2] > cos_sun_excl:
-                ok = False
-            if -(bx * r_I[0] + by * r_I[1] + bz * r_I[2]) > cos_earth_excl:
-                ok = False
-            if math.sqrt(w_B[0] ** 2 + w_B[1] ** 2 + w_B[2] ** 2) > max_rate:
-                ok = False
+            ok = star_fix_valid(q_IS, w_B, sun_I, r_I, cos_sun_excl, cos_earth_excl, max_rate)
             star_valid[js] = 1 if ok else 0
             if ok and knowledge == KNOWLEDGE_SENSORS:
                 # q_IB = q_IS ⊗ conj(q_BS_nominal)

@@ -1,0 +1,67 @@
+"""The gyro unit (paper eqs. 1, 3) as numba functions the simulation kernel calls.
+
+``ω*_G = M(t) ω_S + b(t) + n``: ``M = (I − δK + δΨ) C_G'B C_BS'`` (actual mountings),
+``M(t) = M0 + M_amp sin(w_M t + φ)`` (an orbit-periodic thermal term), the bias a random
+walk plus a first-order Gauss-Markov instability, white noise of ``ARW √rate``; a rate
+output is quantised and clipped, an increment output carries its quantisation remainder.
+"""
+
+import math
+
+from orbcal._jit import jit
+
+__all__ = ["gyro_matrix_into", "bias_step", "rate_sample_into", "increment_sample_into"]
+
+
+@jit
+def gyro_matrix_into(M0, M_amp, w_M, phase, t, out):
+    """``out = M(t) = M0 + M_amp sin(w_M t + φ)`` (3x3)."""
+    s = math.sin(w_M * t + phase)
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = M0[i, j] + M_amp[i, j] * s
+
+
+@jit
+def bias_step(bias, gm, rw_step, gm_phi, gm_noise):
+    """One gyro interval of the bias: ``b += RRW step``; ``gm ← φ gm + noise`` (in place)."""
+    for i in range(3):
+        bias[i] += rw_step[i]
+        gm[i] = gm_phi * gm[i] + gm_noise[i]
+
+
+@jit
+def rate_sample_into(M, C_SB, omega_B, bias, gm, noise, quant, sat, out):
+    """A rate sample ``M C_SB ω_B + b + gm + n``, quantised to ``quant`` and clipped to ``±sat``
+    (each only when > 0), into ``out`` (3,)."""
+    wx = C_SB[0, 0] * omega_B[0] + C_SB[0, 1] * omega_B[1] + C_SB[0, 2] * omega_B[2]
+    wy = C_SB[1, 0] * omega_B[0] + C_SB[1, 1] * omega_B[1] + C_SB[1, 2] * omega_B[2]
+    wz = C_SB[2, 0] * omega_B[0] + C_SB[2, 1] * omega_B[1] + C_SB[2, 2] * omega_B[2]
+    for i in range(3):
+        v = M[i, 0] * wx + M[i, 1] * wy + M[i, 2] * wz + bias[i] + gm[i] + noise[i]
+        if quant > 0.0:
+            v = quant * math.floor(v / quant + 0.5)
+        if sat > 0.0:
+            v = min(max(v, -sat), sat)
+        out[i] = v
+
+
+@jit
+def increment_sample_into(acc_q, noise, quant, quant_res, out):
+    """An angle-increment sample from the accumulated rotation ``acc_q`` of the interval:
+    its rotation vector plus angle noise, quantised with the remainder carried in
+    ``quant_res``; ``acc_q`` is reset to identity."""
+    s = math.sqrt(acc_q[1] ** 2 + acc_q[2] ** 2 + acc_q[3] ** 2)
+    k = 2.0 * math.atan2(s, acc_q[0]) / s if s > 1e-12 else 2.0
+    for i in range(3):
+        v = k * acc_q[i + 1] + noise[i]
+        if quant > 0.0:
+            v += quant_res[i]
+            qv = quant * math.floor(v / quant + 0.5)
+            quant_res[i] = v - qv
+            v = qv
+        out[i] = v
+    acc_q[0] = 1.0
+    acc_q[1] = 0.0
+    acc_q[2] = 0.0
+    acc_q[3] = 0.0
