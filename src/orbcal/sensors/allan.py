@@ -19,7 +19,7 @@ def allan_deviation(rate, dt, taus=None):
     dt : float
         Sample interval (s).
     taus : ndarray, optional
-        Averaging times (s); default: about 10 per decade from ``dt`` to ``N dt / 9``.
+        Averaging times (s); default: 40 log-spaced cluster sizes from ``dt`` to ``N dt / 9``.
 
     Returns
     -------
@@ -41,14 +41,20 @@ def allan_deviation(rate, dt, taus=None):
     return ms * dt, np.array(out)
 
 
-def arw_from_allan(taus, adev):
-    """ARW estimate (rad/√s): the mean of ``σ(τ)√τ`` over the white-noise region ``τ <= 10 s``."""
-    sel = taus <= max(10.0, taus[0])
-    return np.mean(adev[sel] * np.sqrt(taus[sel])[:, None] if adev.ndim > 1 else adev[sel] * np.sqrt(taus[sel]), axis=0)
+def arw_from_allan(taus, adev, tau_max=10.0):
+    """ARW (rad/√s): the mean of ``σ(τ) √τ`` over the white-noise region ``τ <= tau_max``."""
+    taus = np.asarray(taus, float)
+    sel = taus <= max(tau_max, taus[0])
+    adev = np.asarray(adev, float)
+    root_tau = np.sqrt(taus[sel]) if adev.ndim == 1 else np.sqrt(taus[sel])[:, None]
+    return np.mean(adev[sel] * root_tau, axis=0)
 
 
-def rrw_from_allan(taus, adev, tau_min):
-    """RRW estimate (rad/s^1.5) from the ``+½`` slope region ``τ >= tau_min``: mean of ``σ √(3/τ)``."""
+def rrw_from_allan(taus, adev, tau_min, arw=0.0):
+    """RRW (rad/s^1.5) from ``τ >= tau_min``: the mean of ``sqrt(3 (σ² − N²/τ)/τ)``, the white
+    part ``N = arw`` removed."""
+    taus = np.asarray(taus, float)
+    adev = np.asarray(adev, float)
     sel = taus >= tau_min
-    f = np.sqrt(3.0 / taus[sel])
-    return np.mean(adev[sel] * (f[:, None] if adev.ndim > 1 else f), axis=0)
+    t = taus[sel] if adev.ndim == 1 else taus[sel][:, None]
+    return np.mean(np.sqrt(np.maximum(adev[sel] ** 2 - arw**2 / t, 0.0) * 3.0 / t), axis=0)
