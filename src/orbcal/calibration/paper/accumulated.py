@@ -60,15 +60,18 @@ def interval_drift(t, q_IS, Q, star_sigma, arw):
     X[1:] = np.cumsum(0.5 * (R[1:] + R[:-1]) * dt[:, None, None], axis=0)
     Xc = X - X.mean(0)
     yc = y - y.mean(0)
-    F = np.einsum("kji,kjl->il", Xc, Xc)
+    n = len(t)
+    F = Xc.reshape(3 * n, 3).T @ Xc.reshape(3 * n, 3)  # Σ X̃ᵀ X̃
     Finv = np.linalg.inv(F)
-    A = np.einsum("il,kjl->kij", Finv, Xc)  # (n, 3, 3): db = Σ A_k y_k
-    db = np.einsum("kij,kj->i", A, yc)
+    A = np.matmul(Finv, Xc.transpose(0, 2, 1))  # (n, 3, 3): db = Σ A_k ỹ_k
+    db = A.transpose(1, 0, 2).reshape(3, 3 * n) @ yc.reshape(3 * n)
     S = np.cumsum(A[::-1], axis=0)[::-1]  # S_k = Σ_{i>=k} A_i
-    cov_rw = arw**2 * np.einsum("k,kij,klj->il", dt, S[1:], S[1:])
-    RSR = np.einsum("kij,j,klj->kil", R, np.asarray(star_sigma, float) ** 2, R)
-    cov_star = np.einsum("kij,kjl,kml->im", A, RSR, A)
-    resid = yc - np.einsum("kij,j->ki", Xc, db)
+    Sw = (S[1:] * np.sqrt(dt)[:, None, None]).transpose(1, 0, 2).reshape(3, 3 * (n - 1))
+    cov_rw = arw**2 * (Sw @ Sw.T)  # σ_v² Σ Δt_k S_k S_kᵀ
+    B = np.matmul(A, R) * np.asarray(star_sigma, float)  # B_k = A_k R_k diag(σ_star)
+    Bf = B.transpose(1, 0, 2).reshape(3, 3 * n)
+    cov_star = Bf @ Bf.T  # Σ A_k R_k Σ_star R_kᵀ A_kᵀ
+    resid = yc - np.matmul(Xc, db)
     return db, cov_rw + cov_star, float(np.sqrt(np.mean(resid**2)))
 
 

@@ -38,6 +38,18 @@ def gyro_increments(gyro):
     return t, phi
 
 
+@jit
+def _compensate_kernel(t, phi_G, b, A, out):
+    """``out[k] = A (φ_G[k] − b Δt_k)``; row 0 is ``A φ_G[0]``."""
+    for k in range(t.shape[0]):
+        h = t[k] - t[k - 1] if k > 0 else 0.0
+        p0 = phi_G[k, 0] - b[0] * h
+        p1 = phi_G[k, 1] - b[1] * h
+        p2 = phi_G[k, 2] - b[2] * h
+        for i in range(3):
+            out[k, i] = A[i, 0] * p0 + A[i, 1] * p1 + A[i, 2] * p2
+
+
 def compensate(t, phi_G, C_SG, b_G=None, E=None):
     """Increments in S with the bias and the error matrix removed (module docstring).
 
@@ -56,14 +68,14 @@ def compensate(t, phi_G, C_SG, b_G=None, E=None):
     -------
     ndarray, shape (N, 3)
     """
-    phi = np.array(phi_G, float, copy=True)
-    if b_G is not None:
-        dt = np.concatenate([[0.0], np.diff(t)])
-        phi -= dt[:, None] * np.asarray(b_G, float)
     A = np.asarray(C_SG, float)
     if E is not None:
         A = A @ np.linalg.inv(np.eye(3) + np.asarray(E, float))
-    return np.ascontiguousarray(phi @ A.T)
+    b = np.zeros(3) if b_G is None else np.asarray(b_G, float)
+    out = np.empty((len(t), 3))
+    _compensate_kernel(np.ascontiguousarray(t, float), np.ascontiguousarray(phi_G, float), b,
+                       np.ascontiguousarray(A), out)
+    return out
 
 
 @jit

@@ -59,8 +59,8 @@ def find_turns(seg, *, min_angle=30.0 * DEG, axis_tol_deg=3.0, pad_s=30.0, rever
     turns, rejected = [], []
     motion = seg.motion
     for m, (a, b) in enumerate(motion):
-        s = (t >= a) & (t <= b)
-        idx = np.flatnonzero(s)
+        i0, i1 = np.searchsorted(t, [a, b], side="left")
+        idx = np.arange(i0, min(i1 + 1, len(t)))
         if len(idx) < 3:
             continue
         w = seg.rate_S[idx]

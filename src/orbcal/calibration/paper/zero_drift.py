@@ -14,7 +14,8 @@ Average and 1σ. The bias is the time average of ``Δω̂`` over the steady part
 ``b_G = C_GS b_S``). Its covariance is from batch means: the steady part is cut into batches
 of ``L = 2.5 T_s`` (about ten correlation times ``1/(ζω_n)``), and ``cov = L · cov(batch
 means) / T``. It is never taken below the white-noise limit ``σ_v²/T`` of
-``references.md`` in any direction (eigenvalues clipped) (the average of the estimate of a constant bias tends to ``σ_v/√T``).
+``references.md`` in any direction (eigenvalues clipped): the average of the estimate of a
+constant bias tends to ``σ_v/√T``.
 """
 
 import numpy as np
@@ -45,38 +46,50 @@ def steady_windows(prep, settling_time_s, exclusion=2.0):
 def window_average(t, x, windows, batch_s):
     """Time average of ``x`` (N, m) over ``windows`` and its batch-means covariance.
 
-    ``x[k]`` holds over ``(t[k-1], t[k]]``. Returns ``(mean, cov, T, n_batches)``; ``cov`` is
-    NaN with fewer than 2 batches.
+    ``x[k]`` holds over ``(t[k-1], t[k]]``. Each window is cut into ``floor(length/batch_s)``
+    equal batches. Returns ``(mean, cov, T, n_batches)``; ``cov`` is NaN with fewer than 2
+    batches.
     """
     t = np.asarray(t, float)
+    m = x.shape[1]
+    nan_out = np.full((m, m), np.nan)
     dt = np.concatenate([[0.0], np.diff(t)])
-    sel = np.zeros(len(t), bool)
+    edges = []
+    whole = []
     for a, b in windows:
-        sel |= (t > a) & (t <= b)
-    sel &= np.all(np.isfinite(x), axis=1)
-    w = dt * sel
-    T = float(w.sum())
-    if T <= 0:
-        return np.full(x.shape[1], np.nan), np.full((x.shape[1],) * 2, np.nan), 0.0, 0
-    mean = (w[:, None] * np.where(sel[:, None], x, 0.0)).sum(0) / T
-    means, lens = [], []
-    for a, b in windows:
+        whole.append((a, b))
         nb = int((b - a) // batch_s)
-        for i in range(nb):
-            lo = a + (b - a) * i / nb
-            hi = a + (b - a) * (i + 1) / nb
-            s = sel & (t > lo) & (t <= hi)
-            ws = w[s].sum()
-            if ws > 0:
-                means.append((w[s, None] * x[s]).sum(0) / ws)
-                lens.append(ws)
-    if len(means) < 2:
-        return mean, np.full((x.shape[1],) * 2, np.nan), T, len(means)
-    m = np.array(means)
-    L = float(np.mean(lens))
-    d = m - m.mean(0)
-    cov = L * (d.T @ d) / (len(m) - 1) / T
-    return mean, cov, T, len(m)
+        edges += [(a + (b - a) * i / nb, a + (b - a) * (i + 1) / nb) for i in range(nb)]
+    good = np.all(np.isfinite(x), axis=1)
+
+    def bin_sums(iv):
+        iv = np.asarray(iv, float).reshape(-1, 2)
+        k = np.searchsorted(iv[:, 0], t, side="left") - 1  # interval with lo < t
+        ok = good & (k >= 0)
+        ok[ok] &= t[ok] <= iv[k[ok], 1]
+        w = np.where(ok, dt, 0.0)
+        kk = np.where(ok, k, 0)
+        W = np.bincount(kk, weights=w, minlength=len(iv))
+        S = np.stack([np.bincount(kk, weights=w * np.where(ok, x[:, i], 0.0), minlength=len(iv))
+                      for i in range(m)], axis=1)
+        return W, S
+
+    W, S = bin_sums(whole) if whole else (np.zeros(0), np.zeros((0, m)))
+    T = float(W.sum())
+    if T <= 0:
+        return np.full(m, np.nan), nan_out, 0.0, 0
+    mean = S.sum(0) / T
+    if len(edges) < 2:
+        return mean, nan_out, T, len(edges)
+    Wb, Sb = bin_sums(edges)
+    use = Wb > 0
+    if use.sum() < 2:
+        return mean, nan_out, T, int(use.sum())
+    means = Sb[use] / Wb[use, None]
+    L = float(np.mean(Wb[use]))
+    d = means - means.mean(0)
+    cov = L * (d.T @ d) / (len(means) - 1) / T
+    return mean, cov, T, int(use.sum())
 
 
 def zero_drift_observer(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAULT_DAMPING, exclusion=2.0,
