@@ -41,24 +41,26 @@ def synthetic_day(seed: int = 0, truth_columns: int = 20) -> dict:
                 truth_table=truth_table)
 
 
+def _timed(f, *args, **kwargs) -> tuple[float, float]:
+    """Wall-clock and process CPU seconds of ``f(*args, **kwargs)`` (CPU sums all threads)."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    f(*args, **kwargs)
+    return time.perf_counter() - w0, time.process_time() - c0
+
+
 def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for n_truth in (8, 20):
             arrays = synthetic_day(truth_columns=n_truth)
             for fmt in ("csv", "parquet"):
                 folder = Path(tmp) / f"{fmt}{n_truth}"
-                t0 = time.perf_counter()
-                write_dataset(folder, fmt=fmt, **arrays)
-                t_write = time.perf_counter() - t0
+                t_write, c_write = _timed(write_dataset, folder, fmt=fmt, **arrays)
                 size = sum(p.stat().st_size for p in folder.iterdir()) / 1e6
-                t0 = time.perf_counter()
-                read_dataset(folder, load_truth=False)
-                t_read = time.perf_counter() - t0
-                t0 = time.perf_counter()
-                read_dataset(folder)
-                t_read_truth = time.perf_counter() - t0
-                print(f"{fmt:8s} truth {n_truth:2d} columns: write {t_write:5.2f} s   read gyro+star "
-                      f"{t_read:5.2f} s   read with truth {t_read_truth:5.2f} s   ({size:.0f} MB)")
+                t_read, c_read = _timed(read_dataset, folder, load_truth=False)
+                t_truth, c_truth = _timed(read_dataset, folder)
+                print(f"{fmt:8s} truth {n_truth:2d} columns ({size:3.0f} MB): write {t_write:5.2f} s "
+                      f"(cpu {c_write:5.2f})   read gyro+star {t_read:5.2f} s (cpu {c_read:5.2f})   "
+                      f"read with truth {t_truth:5.2f} s (cpu {c_truth:5.2f})")
     return 0
 
 

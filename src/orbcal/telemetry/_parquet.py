@@ -66,9 +66,12 @@ def read_parquet_table(path: Path, spec: TableSpec) -> RawTable:
     values = {}
     for c in cols:
         col = table.column(c)
-        if pa.types.is_dictionary(col.type):
-            col = col.cast(col.type.value_type)
-        col = col.cast(pa.float64(), safe=False)
+        try:
+            if pa.types.is_dictionary(col.type):
+                col = col.cast(col.type.value_type)
+            col = col.cast(pa.float64(), safe=False)
+        except pa.ArrowException as exc:
+            raise DatasetError(f"{name}: column {c!r} cannot be read as numbers ({exc})") from exc
         if col.null_count:
             col = pa_compute.fill_null(col, np.nan)
         values[c] = np.ascontiguousarray(col.to_numpy(), dtype=np.float64)

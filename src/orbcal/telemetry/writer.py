@@ -27,8 +27,10 @@ _KINDS = ("gyro", "star", "truth")
 
 def _vector(x, name: str, n: int | None = None, width: int | None = None) -> np.ndarray:
     a = np.asarray(x, dtype=np.float64)
-    shape = (n if n is not None else "N",) if width is None else (n if n is not None else "N", width)
-    if a.ndim != len(shape) or (width is not None and a.shape[1] != width) or (n is not None and len(a) != n):
+    rows = "N" if n is None else str(n)
+    shape = f"({rows},)" if width is None else f"({rows}, {width})"
+    ndim = 1 if width is None else 2
+    if a.ndim != ndim or (width is not None and a.shape[1] != width) or (n is not None and len(a) != n):
         raise ValueError(f"{name}: expected shape {shape}, got {a.shape}")
     return a
 
