@@ -56,13 +56,19 @@ def _rot_neg(phi, C):
 
 
 @jit
+def _step_rotation(w0, w1, h, phi):
+    """Rotation vector of a step with the rate linear from ``w0`` to ``w1`` (with coning)."""
+    phi[0] = 0.5 * (w0[0] + w1[0]) * h + h * h / 12.0 * (w0[1] * w1[2] - w0[2] * w1[1])
+    phi[1] = 0.5 * (w0[1] + w1[1]) * h + h * h / 12.0 * (w0[2] * w1[0] - w0[0] * w1[2])
+    phi[2] = 0.5 * (w0[2] + w1[2]) * h + h * h / 12.0 * (w0[0] * w1[1] - w0[1] * w1[0])
+
+
+@jit
 def _substep(w0, w1, wj, h, Minv, GG, arw2, Att, Atp, Aq, phi, C, A, T3, T12):
     """Accumulate one gyro step of length ``h`` (rate ``w0`` → ``w1`` linearly, Jacobian
     rate ``wj``) into ``Att`` (3x3), ``Atp`` (3x12), ``Aq`` (3x3); the step's rotation
     vector (with the coning term ``h²/12 w0 × w1``) is left in ``phi``."""
-    phi[0] = 0.5 * (w0[0] + w1[0]) * h + h * h / 12.0 * (w0[1] * w1[2] - w0[2] * w1[1])
-    phi[1] = 0.5 * (w0[1] + w1[1]) * h + h * h / 12.0 * (w0[2] * w1[0] - w0[0] * w1[2])
-    phi[2] = 0.5 * (w0[2] + w1[2]) * h + h * h / 12.0 * (w0[0] * w1[1] - w0[1] * w1[0])
+    _step_rotation(w0, w1, h, phi)
     _rot_neg(phi, C)
     # A = −h (I − [φ×]/2) M⁻¹
     for r in range(3):
@@ -235,7 +241,7 @@ def _reinit(P, x, n, R):
 
 
 @jit
-def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, Minv, arw, rrw, R, gate, do_gate, estimate,
+def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, use, j0, Minv, arw, rrw, R, gate, do_gate, estimate, cov,
                 x0, P0, n, q_pred, q_post, resets, nu_out, S_out, nis_out, status, x, P):
     """One forward pass of the linearised filter along the gyro-integrated attitude.
 
@@ -250,6 +256,10 @@ def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, Minv, arw, rrw, R, gate, do_gat
         Rate used in the Jacobian of ``δM`` over each interval.
     t_s, q_meas : ndarray (Ns,), (Ns, 4)
         Star times (s) and measured ``q_IS``.
+    use : ndarray (Ns,), int8
+        0 marks a sample to skip (counted as rejected), e.g. a pre-screened outlier.
+    j0 : int
+        The first sample to start from (the first inside the gyro coverage at or after it).
     Minv : ndarray (3, 3)
         ``M⁻¹`` at the linearisation point.
     arw, rrw : float
@@ -260,6 +270,9 @@ def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, Minv, arw, rrw, R, gate, do_gat
         NIS threshold (chi-square, 3 dof); ``do_gate`` switches gating on.
     estimate : bool
         Propagate the attitude and process the measurements (False: covariance only).
+    cov : bool
+        Propagate and update the covariance (False: only the gyro-integrated attitude,
+        ``q_pred``, with every sample accepted and no update).
     x0, P0 : ndarray (n,), (n, n)
         Prior of the error state (its δθ part is replaced by the first star sample).
     q_pred, q_post, resets, nu_out, S_out, nis_out, status, x, P : outputs
@@ -287,8 +300,8 @@ def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, Minv, arw, rrw, R, gate, do_gat
         x[r] = x0[r]
         for c in range(n):
             P[r, c] = P0[r, c]
-    j = 0
-    while j < Ns and t_s[j] < t_g[0]:
+    j = j0
+    while j < Ns and (t_s[j] < t_g[0] or use[j] == 0):
         j += 1
     if j >= Ns or Ng < 2:
         return 0
@@ -343,13 +356,22 @@ def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, Minv, arw, rrw, R, gate, do_gat
                 for k in range(3):
                     wc[k] = w_a[i, k] + (w_b[i, k] - w_a[i, k]) * fa
                     we[k] = w_a[i, k] + (w_b[i, k] - w_a[i, k]) * fe
-                _substep(wc, we, w_j[i], h, Minv, GG, arw2, Att, Atp, Aq, phi, C, A, T3, T12)
+                if cov:
+                    _substep(wc, we, w_j[i], h, Minv, GG, arw2, Att, Atp, Aq, phi, C, A, T3, T12)
+                else:
+                    _step_rotation(wc, we, h, phi)
                 if estimate:
                     qpropagate_inplace(q, phi)
                 dT += h
             tc = te
             if tc >= t_g[i + 1] and i < Ng - 2:
                 i += 1
+        for k in range(4):
+            q_pred[j, k] = q[k]
+            q_post[j, k] = q[k]
+        if not cov:
+            status[j] = STATUS_ACCEPTED
+            continue
         _predict(P, x, n, Att, Atp, Aq, dT, rrw2, Minv, W)
         for r in range(3):
             for c in range(3):
@@ -358,14 +380,15 @@ def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, Minv, arw, rrw, R, gate, do_gat
             for c in range(12):
                 Atp[r, c] = 0.0
         dT = 0.0
-        for k in range(4):
-            q_pred[j, k] = q[k]
         if estimate:
             qerror_into(q, q_meas[j], z)
             for k in range(3):
                 nu[k] = z[k] - x[k]
                 nu_out[j, k] = nu[k]
-        nis = _update(P, x, n, nu, R, gate, do_gate and estimate, U, K, Sd)
+        if use[j] == 0:
+            nis = -1.0
+        else:
+            nis = _update(P, x, n, nu, R, gate, do_gate and estimate, U, K, Sd)
         for k in range(3):
             S_out[j, k] = Sd[k]
         if nis < 0.0:

@@ -9,15 +9,15 @@
   the gyro-compensated attitude increments ``δ_k = log(D̂_k⁻¹ ⊗ q_{k−1}⁻¹ ⊗ q_k)``, which is
   an MA(1) process: ``cov(δ_{k−1}, δ_k) = −σ_n² (+ σ_v² Δt_g/4 for a rate gyro, whose
   trapezoidal integration shares the sample at the star time)``.
-- Rate random walk σ_u: from the growth of the compensated attitude residual over long
-  lags. With a constant-bias fit, ``var r(τ) ≈ 2σ_n² + σ_v² τ + σ_u² (T τ²/6 + τ³/3)``
-  (T the span); a rough estimate, used only when it is significant (> 3 of its σ).
+- Rate random walk σ_u: from the growth over long lags τ of the second difference of the
+  compensated residual, ``var = 6σ_n² + 2σ_v² τ + (2/3) σ_u² τ³``; a rough estimate (few
+  independent long lags), used only when it is significant (> 3 of its σ).
 """
 
 import numpy as np
 
 from orbcal._jit import jit
-from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul, quat_log
+from orbcal.attitude.quaternion import qconj, qmul, quat_log
 
 __all__ = ["arw_from_gyro", "star_sigma_from_star", "star_sigma_from_residuals", "rrw_from_residuals"]
 
@@ -70,24 +70,28 @@ def _chain(q_pred, q_post, idx, out):
             out[m, k] /= nrm
 
 
-def _lag_residuals(t_s, q_meas, q_pred, q_post, status, lag, max_pairs=200_000):
-    """Compensated residuals over ``lag`` processed samples: (r (K, 3), τ (K,), C_D (K, 3, 3))."""
+def _lag_differences(t_s, q_meas, q_pred, q_post, status, lag, max_pairs=200_000):
+    """Second differences of the compensated residual over ``lag`` processed samples:
+    ``X = r(m+L, m+2L) − r(m, m+L)`` (K, 3) and the lag time ``τ`` (K,)."""
     idx = np.flatnonzero(status >= 1)
-    if idx.size <= lag:
+    if idx.size <= 2 * lag:
         return None
     Pi = np.empty((idx.size, 4))
     _chain(q_pred, q_post, idx, Pi)
     good = status[idx] != 2
-    m = np.flatnonzero(good[:-lag] & good[lag:])
+    m = np.flatnonzero(good[: -2 * lag] & good[lag:-lag] & good[2 * lag:])
     if m.size > max_pairs:
         m = m[:: int(np.ceil(m.size / max_pairs))]
     if m.size < 20:
         return None
-    a, b = idx[m], idx[m + lag]
-    star_rel = qmul(qconj(q_meas[a]), q_meas[b])
-    gyro_rel = qmul(qconj(Pi[m]), Pi[m + lag])
-    r = quat_log(qmul(qconj(gyro_rel), star_rel))
-    return r, t_s[b] - t_s[a], dcm_from_quat(star_rel)
+
+    def resid(a, b):
+        star_rel = qmul(qconj(q_meas[idx[a]]), q_meas[idx[b]])
+        gyro_rel = qmul(qconj(Pi[a]), Pi[b])
+        return quat_log(qmul(qconj(gyro_rel), star_rel))
+
+    X = resid(m + lag, m + 2 * lag) - resid(m, m + lag)
+    return X, 0.5 * (t_s[idx[m + 2 * lag]] - t_s[idx[m]])
 
 
 def _trim(r):
@@ -117,36 +121,35 @@ def star_sigma_from_residuals(t_s, q_meas, q_pred, q_post, status, arw, dt_gyro,
 
 
 def rrw_from_residuals(t_s, q_meas, q_pred, q_post, status, star_sigma, arw, span):
-    """``(σ_u, σ_u², σ of σ_u²)`` from the long-lag growth of the residual; σ_u is 0 unless
-    σ_u² is more than 3 of its σ above zero."""
+    """``(σ_u, σ_u², σ of σ_u²)`` from the growth of the residual's second differences over
+    long lags: ``var X(τ) = 6σ_n² + 2σ_v² τ + (2/3) σ_u² τ³`` (a constant bias error and its
+    realisation-dependent offset cancel in X). σ_u is 0 unless σ_u² > 3 of its σ."""
     idx = np.flatnonzero(status >= 1)
     if idx.size < 100 or span <= 0:
         return 0.0, 0.0, np.inf
     dts = float(np.median(np.diff(t_s[idx])))
-    rows, lhs, wts = [], [], []
+    xs, ys, ws = [], [], []
     lag = 1
-    while lag * dts <= span / 4.0:
-        res = _lag_residuals(t_s, q_meas, q_pred, q_post, status, lag)
+    while 2 * lag * dts <= span / 3.0:
+        res = _lag_differences(t_s, q_meas, q_pred, q_post, status, lag)
         this_lag, lag = lag, 2 * lag
         if res is None:
             continue
-        r, tau, C = res
-        keep = _trim(r)
-        r, tau, C = r[keep], tau[keep], C[keep]
-        n = r.shape[0]
+        X, tau = res
+        X = X[_trim(X)]
+        n = X.shape[0]
         if n < 20:
             continue
+        t1 = float(np.mean(tau))
+        n_eff = max(2.0, min(n, span / (2.0 * t1)) if this_lag > 1 else n)
         for a in range(3):
-            star = np.mean(C[:, :, a] ** 2 @ star_sigma**2) + star_sigma[a] ** 2
-            y = np.mean(r[:, a] ** 2) - star - arw * arw * np.mean(tau)
-            x = np.mean(span * tau**2 / 6.0 + tau**3 / 3.0)
-            sd = np.mean(r[:, a] ** 2) * np.sqrt(2.0 * max(1.0, this_lag / 2) / n)
-            rows.append(x)
-            lhs.append(y)
-            wts.append(1.0 / sd)
-    if not rows:
+            m2 = float(np.mean(X[:, a] ** 2))
+            xs.append(2.0 / 3.0 * float(np.mean(tau**3)))
+            ys.append(m2 - 6.0 * star_sigma[a] ** 2 - 2.0 * arw * arw * t1)
+            ws.append(1.0 / (m2 * np.sqrt(2.0 / n_eff)))
+    if not xs:
         return 0.0, 0.0, np.inf
-    x, y, w = np.array(rows), np.array(lhs), np.array(wts)
+    x, y, w = np.array(xs), np.array(ys), np.array(ws)
     info = np.sum((w * x) ** 2)
     q = np.sum(w * w * x * y) / info
     sq = 1.0 / np.sqrt(info)

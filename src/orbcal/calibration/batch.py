@@ -12,12 +12,11 @@ stay relative to ``(b̄, M̄)`` for the whole pass, so the filter's final estima
 final covariance the formal covariance. With a random-walk bias the state carries
 ``s = ∫ b dt`` and the reported bias is the mean over the span, ``s(T)/T``, with its σ.
 
-The ``δM`` Jacobian uses the *estimated true* rate, not the noisy measured one: the filtered
-rate of the previous pass (gyro plus the attitude corrections, which pin it to the star
-tracker at low frequencies), averaged over a window of a few star-noise/ARW crossover
-times (which removes the high-frequency noise). Linearising on the raw gyro rate would
-make the gyro's own angle random walk look like information about ``M`` (an errors-in-
-variables bias): holds would then "determine" the columns of ``M`` they cannot.
+The ``δM`` Jacobian uses the *estimated true* rate, not the noisy measured one
+(``_batch_rates``): the filtered rate of the previous pass, averaged over a second, with
+every component shrunk to zero where it is not significant. Linearising on the raw gyro
+rate would make the gyro's own angle random walk look like information about ``M`` (an
+errors-in-variables effect): holds would then "determine" columns of ``M`` they cannot.
 
 Prior (documented, weak): ``b ~ N(0, PRIOR_SIGMA_B²)``, ``M ~ N(C_GS, PRIOR_SIGMA_M²)`` per
 element. Unobservable parameters come out near the prior with its σ, and a warning.
@@ -27,8 +26,10 @@ and counted. See ``docs/batch.md``.
 
 import numpy as np
 
+from orbcal.attitude.quaternion import qconj, qmul, quat_log
 from orbcal.calibration import _batch_kernels as _k
 from orbcal.calibration import _batch_noise as _n
+from orbcal.calibration import _batch_rates as _r
 from orbcal.calibration.result import CalibrationResult
 from orbcal.errors import DatasetError
 
@@ -51,31 +52,26 @@ def _gyro_input(ds):
     return t, np.asarray(g.dtheta_G, float)[1:] / np.diff(t)[:, None], "increment"
 
 
+def _apply3(A, X):
+    """``X @ A.T`` for ``X`` (N, 3), by columns (numpy's matmul is slow for this shape)."""
+    out = np.empty_like(X)
+    for r in range(3):
+        out[:, r] = A[r, 0] * X[:, 0] + A[r, 1] * X[:, 1] + A[r, 2] * X[:, 2]
+    return out
+
+
 def _corrected(data, kind, b, Minv):
     """``ω̂_S = M⁻¹(ω* − b)`` at the start and end of every gyro interval."""
-    w = (data - b) @ Minv.T
+    w = _apply3(Minv, data - b)
     if kind == "rate":
         return np.ascontiguousarray(w[:-1]), np.ascontiguousarray(w[1:])
     w = np.ascontiguousarray(w)
     return w, w
 
 
-def _moving_average(t_g, f, window):
-    """Centred time average over ``window`` (s) of ``f`` (Ng−1, 3), constant per interval."""
-    h = np.diff(t_g)
-    cum = np.zeros((t_g.size, 3))
-    cum[1:] = np.cumsum(f * h[:, None], axis=0)
-    t_m = 0.5 * (t_g[1:] + t_g[:-1])
-    lo = np.maximum(t_m - 0.5 * window, t_g[0])
-    hi = np.minimum(t_m + 0.5 * window, t_g[-1])
-    out = np.empty_like(f)
-    for k in range(3):
-        out[:, k] = (np.interp(hi, t_g, cum[:, k]) - np.interp(lo, t_g, cum[:, k])) / (hi - lo)
-    return out
-
-
-def _jacobian_rates(t_g, w_mid, t_s, prev, window):
-    """The rate for the ``δM`` Jacobian: the previous pass's filtered rate, averaged."""
+def _jacobian_rates(t_g, w_mid, t_s, prev):
+    """The rate for the ``δM`` Jacobian: the previous pass's filtered rate, averaged and
+    shrunk to zero where insignificant (``_batch_rates``)."""
     f = w_mid
     if prev is not None:
         w_mid_prev, resets, status = prev
@@ -89,7 +85,8 @@ def _jacobian_rates(t_g, w_mid, t_s, prev, window):
         inside = (k > 0) & (k < idx.size)
         f = w_mid_prev.copy()
         f[inside] += corr[k[inside]]
-    return np.ascontiguousarray(_moving_average(t_g, f, window))
+    w_j, _ = _r.shrink_insignificant(t_g, f)
+    return w_j
 
 
 class _Noise:
@@ -155,13 +152,13 @@ class BatchCalibrator:
         self.tol_sigma = tol_sigma
 
     # -- one pass ----------------------------------------------------------------------
-    def _pass(self, pb, noise, b, M, prev, window):
+    def _pass(self, pb, noise, b, M, prev, screen=None, gate=None, cov=True):
         t_g, data, kind, t_s, q_meas, C_GS = pb
         n = 18 if noise.rrw > 0 else 15
         Minv = np.linalg.inv(M)
         w_a, w_b = _corrected(data, kind, b, Minv)
         w_mid = 0.5 * (w_a + w_b)
-        w_j = _jacobian_rates(t_g, w_mid, t_s, prev, window)
+        w_j = _jacobian_rates(t_g, w_mid, t_s, prev)
         x0 = np.zeros(n)
         x0[3:6] = -b
         x0[6:15] = (C_GS - M).ravel()
@@ -175,14 +172,18 @@ class BatchCalibrator:
         out["status"] = np.empty(Ns, np.int8)
         x = np.empty(n)
         P = np.empty((n, n))
-        gate = np.inf if self.gate_nis is None else float(self.gate_nis)
-        n_reinit = _k.filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, Minv, noise.arw, noise.rrw,
-                                  noise.star_sigma**2, gate, self.gate_nis is not None, True, x0, P0, n,
+        use, j0 = (np.ones(Ns, np.int8), 0) if screen is None else screen
+        if gate is None:
+            gate = np.inf if self.gate_nis is None else float(self.gate_nis)
+        n_reinit = _k.filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, use, j0, Minv, noise.arw, noise.rrw,
+                                  noise.star_sigma**2, gate, np.isfinite(gate), True, cov, x0, P0, n,
                                   out["q_pred"], out["q_post"], out["resets"], out["nu"], out["S"],
                                   out["nis"], out["status"], x, P)
         idx = np.flatnonzero(out["status"] >= 1)
         if idx.size < 10:
             raise DatasetError("batch calibration: fewer than 10 star samples inside the gyro coverage")
+        if not cov:
+            return out
         span = float(t_s[idx[-1]] - t_s[idx[0]])
         J = np.zeros((12, n))  # [b or mean b, vec M] from the state
         if n == 18:
@@ -193,9 +194,48 @@ class BatchCalibrator:
         out.update(dp=J @ x, cov=J @ P @ J.T, x=x, P=P, span=span, n_reinit=n_reinit, w_mid=w_mid)
         return out
 
-    def _gauss_newton(self, pb, noise, b, M, prev, window, log):
+    def _screen(self, pb, noise, b, M, k=10.0):
+        """Pre-screen gross outliers (for the first pass and the starting sample): the
+        star-to-star rotation against the gyro's, differenced; the samples of a difference
+        beyond ``k`` robust σ are skipped.
+        Returns ``(use, j0, n_rejected_before_j0)``."""
+        t_s, q_meas = pb[3], pb[4]
+        res = self._pass(pb, noise, b, M, None, gate=np.inf, cov=False)
+        idx = np.flatnonzero(res["status"] >= 1)
+        D = qmul(qconj(res["q_post"][idx[:-1]]), res["q_pred"][idx[1:]])
+        r = quat_log(qmul(qconj(D), qmul(qconj(q_meas[idx[:-1]]), q_meas[idx[1:]])))
+        e = r[1:] - r[:-1]  # the slow drift of wrong parameters cancels; an outlier shows
+        s = 1.4826 * np.median(np.abs(e - np.median(e, axis=0)), axis=0)
+        s = np.maximum(s, 0.1 * noise.star_sigma)
+        bad = np.any(np.abs(e) > k * s, axis=1)  # e[u] involves samples u, u+1, u+2 of idx
+        sus = np.zeros(idx.size, bool)
+        sus[:-2] |= bad
+        sus[1:-1] |= bad
+        sus[2:] |= bad
+        use = np.ones(t_s.size, np.int8)
+        use[idx[sus]] = 0
+        good = idx[~sus]
+        j0 = int(good[0]) if good.size else 0
+        # samples before the start: outliers if inconsistent with the start sample
+        m0 = int(np.searchsorted(idx, j0))
+        lost = 0
+        if m0 > 0:
+            Pi = np.empty((m0 + 1, 4))  # gyro-only attitude along idx[:m0+1], from idx[0]
+            Pi[0] = (1.0, 0.0, 0.0, 0.0)
+            for u in range(1, m0 + 1):
+                Pi[u] = qmul(Pi[u - 1], qmul(qconj(res["q_post"][idx[u - 1]]), res["q_pred"][idx[u]]))
+            G = qmul(qconj(Pi[:m0]), Pi[m0])
+            rr = quat_log(qmul(qconj(G), qmul(qconj(q_meas[idx[:m0]]), q_meas[j0])))
+            lost = int(np.sum(np.any(np.abs(rr) > k * s, axis=1)))
+        return use, j0, lost
+
+    def _gauss_newton(self, pb, noise, b, M, prev, log, screen):
         for _ in range(self.max_iterations):
-            res = self._pass(pb, noise, b, M, prev, window)
+            if prev is None:  # the first pass: screened, and a loose gate (far from the solution)
+                gate = np.inf if self.gate_nis is None else 100.0 * self.gate_nis
+                res = self._pass(pb, noise, b, M, prev, screen=screen[:2], gate=gate)
+            else:
+                res = self._pass(pb, noise, b, M, prev, screen=(np.ones(pb[3].size, np.int8), screen[1]))
             dp = res["dp"]
             sig = np.sqrt(np.diag(res["cov"]))
             b = b + dp[:3]
@@ -228,8 +268,9 @@ class BatchCalibrator:
         estimate_rrw = noise.source["gyro_rrw"] == "estimated"
         while True:
             stages += 1
-            window = self._window(noise)
-            b, M, res, prev, converged = self._gauss_newton(pb, noise, b, M, prev, window, log)
+            if prev is None:
+                screen = self._screen(pb, noise, b, M)
+            b, M, res, prev, converged = self._gauss_newton(pb, noise, b, M, prev, log, screen)
             if stages >= 3 or not (estimate_star or estimate_rrw):
                 break
             changed = False
@@ -246,24 +287,18 @@ class BatchCalibrator:
                     noise.rrw, changed = rrw, True
             if not changed:
                 break
-        self.result_ = self._result(ds, b, M, res, noise, log, converged, window)
+        lost = screen[2]  # outliers before the starting sample
+        self.result_ = self._result(ds, b, M, res, noise, log, converged, lost)
         self.bias_G_, self.M_, self.covariance_ = self.result_.bias_G, self.result_.M, self.result_.covariance
         return self
 
-    @staticmethod
-    def _window(noise):
-        """Averaging window (s) of the Jacobian rate: 5 crossover times, within [1, 10] s."""
-        s2 = float(np.mean(noise.star_sigma[:2] ** 2))
-        tau = 2.0 * s2 / noise.arw**2 if noise.arw > 0 else np.inf
-        return float(np.clip(5.0 * tau, 1.0, 10.0))
-
-    def _result(self, ds, b, M, res, noise, log, converged, window):
+    def _result(self, ds, b, M, res, noise, log, converged, lost):
         cov = res["cov"]
         sig = np.sqrt(np.diag(cov))
         prior = np.array([self.prior_sigma_b] * 3 + [self.prior_sigma_M] * 9)
         status = res["status"]
         acc = status == _k.STATUS_ACCEPTED
-        n_rej = int(np.sum(status == _k.STATUS_REJECTED))
+        n_rej = int(np.sum(status == _k.STATUS_REJECTED)) + lost
         warnings = []
         weak = [PARAMETER_NAMES[i] for i in range(12) if sig[i] > PRIOR_LIMITED * prior[i]]
         if weak:
@@ -298,7 +333,7 @@ class BatchCalibrator:
             "reinitialisations": int(res["n_reinit"]),
             "residual_rms_rad": np.sqrt(np.mean(nu**2, axis=0)).tolist() if acc.any() else nan3,
             "normalised_residual_rms": np.sqrt(np.mean(nu**2 / S, axis=0)).tolist() if acc.any() else nan3,
-            "nis_mean": nis_mean, "noise": noise.as_dict(), "jacobian_window_s": window,
+            "nis_mean": nis_mean, "noise": noise.as_dict(), "jacobian_window_s": _r.WINDOW_S,
             "prior": {"sigma_b": self.prior_sigma_b, "sigma_M": self.prior_sigma_M},
             "span_s": res["span"], "data": data,
         }

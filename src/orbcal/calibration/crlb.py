@@ -14,6 +14,8 @@ infinite σ (``inf`` on the diagonal of ``cov``, 0 in their rows and columns els
 import numpy as np
 
 from orbcal.calibration import _batch_kernels as _k
+from orbcal.calibration._batch_rates import shrink_insignificant
+from orbcal.calibration.batch import _apply3
 from orbcal.calibration.result import CalibrationResult
 from orbcal.errors import DatasetError
 from orbcal.telemetry.dataset import Truth
@@ -101,9 +103,9 @@ def crlb_from_trajectory(t_gyro, omega_S, t_star, star_sigma, arw, rrw, M):
     x, P = np.empty(n), np.empty((n, n))
     status = np.empty(Ns, np.int8)
     e4, e3 = np.empty((Ns, 4)), np.empty((Ns, 3))
-    _k.filter_pass(t_gyro, w_a, w_b, w_j, t_star, q_dummy, np.linalg.inv(M), float(arw), float(rrw),
-                   star_sigma**2, np.inf, False, False, np.zeros(n), P0, n, e4, e4.copy(), e3,
-                   e3.copy(), e3.copy(), np.empty(Ns), status, x, P)
+    _k.filter_pass(t_gyro, w_a, w_b, w_j, t_star, q_dummy, np.ones(Ns, np.int8), 0, np.linalg.inv(M),
+                   float(arw), float(rrw), star_sigma**2, np.inf, False, False, True, np.zeros(n), P0, n,
+                   e4, e4.copy(), e3, e3.copy(), e3.copy(), np.empty(Ns), status, x, P)
     used = np.flatnonzero(status >= 1)
     if used.size < 2:
         raise ValueError("t_star: fewer than 2 star samples inside the gyro coverage")
@@ -121,19 +123,7 @@ def crlb_from_trajectory(t_gyro, omega_S, t_star, star_sigma, arw, rrw, M):
     return sig[:3], sig[3:].reshape(3, 3), cov
 
 
-def _smooth(t, w, window):
-    """Centred moving average (s) of samples ``w`` (N, 3) at times ``t`` (trapezoidal)."""
-    cum = np.zeros_like(w)
-    cum[1:] = np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t)[:, None], axis=0)
-    lo = np.maximum(t - 0.5 * window, t[0])
-    hi = np.minimum(t + 0.5 * window, t[-1])
-    out = np.empty_like(w)
-    for k in range(3):
-        out[:, k] = (np.interp(hi, t, cum[:, k]) - np.interp(lo, t, cum[:, k])) / (hi - lo)
-    return out
-
-
-def crlb_for_dataset(ds, calibration_or_truth, *, smooth_s=10.0, noise=None):
+def crlb_for_dataset(ds, calibration_or_truth, *, noise=None):
     """The bound for the samples of a dataset, along its true or estimated rates.
 
     Parameters
@@ -143,8 +133,9 @@ def crlb_for_dataset(ds, calibration_or_truth, *, smooth_s=10.0, noise=None):
     calibration_or_truth : CalibrationResult or Truth
         A :class:`Truth` (with its ``t``/``omega_B`` history) gives the true rates
         ``ω_S = C_SB ω_B`` (``q_BS_actual``) and ``M``; a :class:`CalibrationResult` the
-        estimated ``ω_S = M⁻¹(ω* − b)``, averaged over ``smooth_s`` seconds so that the
-        gyro's noise does not pose as rotation (it would fake information on ``M``).
+        estimated ``ω_S = M⁻¹(ω* − b)``, averaged over a second and shrunk to zero where
+        insignificant (as the batch Jacobian, ``_batch_rates``), so that the gyro's noise
+        does not pose as rotation (it would fake information on ``M``).
     noise : dict, optional
         ``gyro_arw``, ``gyro_rrw``, ``star_sigma`` overriding the specs; by default the
         specs, else the noise a batch calibration estimated (its ``diagnostics["noise"]``).
@@ -166,7 +157,7 @@ def crlb_for_dataset(ds, calibration_or_truth, *, smooth_s=10.0, noise=None):
     elif isinstance(calibration_or_truth, CalibrationResult):
         cal = calibration_or_truth
         M = cal.M
-        w_S = _smooth(t_g, (w_G - cal.bias_G) @ np.linalg.inv(M).T, smooth_s)
+        w_S, _ = shrink_insignificant(t_g, _apply3(np.linalg.inv(M), w_G - cal.bias_G), per_interval=False)
         if noise is None and cal.diagnostics.get("noise"):
             spec = ds.spec
             est = cal.diagnostics["noise"]

@@ -1,0 +1,93 @@
+"""Batch calibration of a 24-hour dataset: wall time, peak memory, accuracy. Not a test.
+
+    .venv/bin/python bench/bench_batch.py [HOURS] [--rrw] [--nospec]
+
+A 10 Hz gyro (MEMS, ARW 0.15 °/√h) and a 5 Hz star tracker (6″/6″/45″), the calibration
+sequence (a hold, ±360° about each body axis at 1 °/s with holds) repeated until the end;
+a 45°-tilted star tracker. The requirement (issue 5): under 10 s and 2 GB on one core.
+Peak memory is the process's maximum resident set (``ru_maxrss``), measured around the
+calibration alone in a child process so that the data generation does not count.
+"""
+
+import os
+import resource
+import sys
+import time
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from orbcal.attitude.quaternion import quat_exp  # noqa: E402
+from orbcal.calibration.batch import calibrate_batch  # noqa: E402
+from orbcal.calibration.crlb import crlb_for_dataset  # noqa: E402
+from orbcal.guidance.segments import Manoeuvre, build_segments  # noqa: E402
+from orbcal.sim.kinematic import kinematic_dataset  # noqa: E402
+from orbcal.units import ARCSEC, DEG, DEG_PER_SQRT_H  # noqa: E402
+
+
+def calibration_sequence(rate=1.0 * DEG, accel=0.1 * DEG, hold=120.0):
+    ms = [Manoeuvre("hold", duration=hold)]
+    for axis in ((1, 0, 0), (0, 1, 0), (0, 0, 1)):
+        ms += [Manoeuvre("rotate", axis_B=axis, angle=2 * np.pi, rate_max=rate, accel=accel, duration=hold),
+               Manoeuvre("rotate", axis_B=axis, angle=-2 * np.pi, rate_max=rate, accel=accel, duration=hold)]
+    return ms
+
+
+def make_dataset(hours, rrw, state_spec, seed=0):
+    rng = np.random.default_rng(seed)
+    table = build_segments(calibration_sequence(), np.array([1.0, 0, 0, 0]), until=hours * 3600.0)
+    E = np.array([[-0.004, 1.2e-3, -2e-3], [1.5e-3, 0.003, 8e-4], [-1e-3, 2e-3, -0.002]])
+    q_BS = quat_exp(np.array([np.pi / 4, 0.0, 0.0]))
+    q_BS_actual = quat_exp(np.array([np.pi / 4 + 1e-3, -5e-4, 2e-3]))
+    from orbcal.attitude.quaternion import dcm_from_quat
+
+    C_GS = dcm_from_quat(q_BS)
+    return kinematic_dataset(table, rng=rng, b_G=(1e-4, -2e-4, 1.5e-4), M=(np.eye(3) + E) @ C_GS,
+                             q_BS=q_BS, q_BS_actual=q_BS_actual, gyro_hz=10.0, star_hz=5.0,
+                             arw=0.15 * DEG_PER_SQRT_H, rrw=rrw, star_sigma=np.array([6.0, 6.0, 45.0]) * ARCSEC,
+                             state_spec=state_spec)
+
+
+def main():
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    hours = float(args[0]) if args else 24.0
+    rrw = 1e-8 if "--rrw" in sys.argv else 0.0
+    ds = make_dataset(hours, rrw, "--nospec" not in sys.argv)
+    calibrate_batch(make_dataset(0.2, rrw, True))  # compile (cached) outside the timing
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # child: the calibration alone
+        os.close(r)
+        base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        t0 = time.perf_counter()
+        res = calibrate_batch(ds)
+        wall = time.perf_counter() - t0
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        with os.fdopen(w, "wb") as f:
+            f.write(np.concatenate([[wall, base, peak], res.bias_G, res.M.ravel(),
+                                    res.bias_sigma, res.M_sigma.ravel(),
+                                    [res.diagnostics["iterations"]]]).astype(float).tobytes())
+        os._exit(0)
+    os.close(w)
+    with os.fdopen(r, "rb") as f:
+        out = np.frombuffer(f.read(), float)
+    os.waitpid(pid, 0)
+    wall, base, peak = out[:3]
+    b, M, sb, sM, iters = out[3:6], out[6:15].reshape(3, 3), out[15:18], out[18:27].reshape(3, 3), int(out[27])
+    T = ds.truth
+    zb = (b - T.gyro_bias) / sb
+    zM = (M - T.gyro_matrix) / sM
+    cb, cM, _ = crlb_for_dataset(ds, T)
+    print(f"batch calibration, {hours:g} h: {ds.gyro.t.size} gyro samples, {ds.star.t.size} star samples"
+          f"{f', RRW {rrw:.0e}' if rrw else ''}")
+    print(f"  wall time {wall:.2f} s ({iters} passes), peak RSS {peak / 1024:.0f} MB "
+          f"(the process before: {base / 1024:.0f} MB)")
+    print(f"  bias error / sigma: {np.array2string(zb, precision=2)}; sigma {np.array2string(sb, precision=2)} rad/s")
+    print(f"  M error / sigma: max |z| {np.abs(zM).max():.2f}, RMS {np.sqrt(np.mean(zM**2)):.2f}")
+    print(f"  sigma / bound: b {np.array2string(sb / cb, precision=4)}, M [{(sM / cM).min():.4f}, "
+          f"{(sM / cM).max():.4f}]")
+
+
+if __name__ == "__main__":
+    main()
