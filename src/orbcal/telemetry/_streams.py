@@ -118,12 +118,15 @@ def gyro_stream(tab: RawTable) -> tuple[GyroStream, int, list[str]]:
     x = np.ascontiguousarray(x[keep])
     if cols is RATE_COLUMNS:
         return GyroStream(t=t, omega_G=x), rejected, warnings
-    gaps = int(np.count_nonzero(np.diff(np.flatnonzero(keep)) > 1))
+    rows = np.flatnonzero(keep)
+    restart = np.concatenate([[False], np.diff(rows) > 1])
+    gaps = int(np.count_nonzero(restart))
     if gaps:
         warnings.append(
-            f"{tab.name}: {gaps} increment row(s) follow dropped rows; the increments of the "
-            "dropped intervals are missing"
+            f"{tab.name}: {gaps} increment row(s) follow dropped rows: they restart the series "
+            "(their increments and the dropped intervals' are not used)"
         )
+        return GyroStream(t=t, dtheta_G=x, restart=restart), rejected, warnings
     return GyroStream(t=t, dtheta_G=x), rejected, warnings
 
 

@@ -27,11 +27,16 @@ class GyroStream:
     dtheta_G : ndarray, shape (N, 3) or None
         Rotation vector over ``(t[k-1], t[k]]`` (rad), for an integrating gyro; row 0 only
         starts the series (its value is not used).
+    restart : ndarray of bool, shape (N,), or None
+        For increments: True where a row only restarts the series because the row before it
+        in the file was dropped (its increment covers an interval that does not begin at
+        ``t[k-1]``, so it is not used). None: no gaps.
     """
 
     t: np.ndarray
     omega_G: np.ndarray | None = None
     dtheta_G: np.ndarray | None = None
+    restart: np.ndarray | None = None
 
     @property
     def kind(self) -> str:
@@ -40,11 +45,17 @@ class GyroStream:
 
     def rates(self):
         """Rates and their times: ``(t, omega_G)``. For increments, the mean rate of each
-        interval ``dtheta/dt`` tagged at the interval's middle (N-1 rows)."""
+        interval ``dtheta/dt`` tagged at the interval's middle (N-1 rows, fewer the rows
+        that only restart the series)."""
         if self.omega_G is not None:
             return self.t, self.omega_G
         dt = np.diff(self.t)
-        return 0.5 * (self.t[1:] + self.t[:-1]), self.dtheta_G[1:] / dt[:, None]
+        t_mid = 0.5 * (self.t[1:] + self.t[:-1])
+        w = self.dtheta_G[1:] / dt[:, None]
+        if self.restart is not None:
+            use = ~np.asarray(self.restart, bool)[1:]
+            return t_mid[use], w[use]
+        return t_mid, w
 
 
 @dataclass(frozen=True)
