@@ -70,7 +70,10 @@ def main():
         verdict = "inside" if lo <= mean_nees <= hi else "OUTSIDE"
         print(f"{m:8s} NEES of the 12 parameters: mean {mean_nees:.2f} (95% interval [{lo:.2f}, {hi:.2f}]: {verdict})")
     if "batch" in methods and "paper" in methods:
-        rb = np.sqrt(np.mean(np.array(err["paper"]) ** 2, axis=0)) / np.sqrt(np.mean(np.array(err["batch"]) ** 2, axis=0))
+        def rms(m):
+            return np.sqrt(np.mean(np.array(err[m]) ** 2, axis=0))
+
+        rb = rms("paper") / rms("batch")
         print("paper RMS error / batch RMS error per parameter (b xyz, δK xyz, δΨ 01 02 10 12 20 21): "
               + " ".join(f"{x:.1f}" for x in rb) + f"; batch better on {int(np.sum(rb > 1))}/12")
 
