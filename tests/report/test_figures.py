@@ -8,7 +8,13 @@ import pytest
 from matplotlib.figure import Figure
 
 from orbcal.report._plot import decimate, png_bytes
-from orbcal.report.figures import Z_CLIP, fig_bias_convergence, fig_normalised_errors, fig_scale_factor
+from orbcal.report.figures import (
+    Z_CLIP,
+    fig_bias_convergence,
+    fig_misalignment_convergence,
+    fig_normalised_errors,
+    fig_scale_factor,
+)
 from orbcal.report.figures_loop import fig_attitude_error, fig_rate, rate_limits
 
 DEG_PER_H_RAD_S = 4.84813681109536e-6  # 1 °/h in rad/s (π/180/3600), written out as an oracle
@@ -86,6 +92,22 @@ def test_fig_scale_factor_points_in_ppm_and_missing_axis_noted():
     assert any("no manoeuvre about gyro axis z" in x.get_text() for x in ax_z.texts)
     with pytest.raises(ValueError, match="equal lengths"):
         fig_scale_factor(t, est[:3], sig, [0, 0, 1, 1])
+
+
+def test_fig_misalignment_convergence_in_arcsec_zoomed_on_the_end():
+    t = np.linspace(0.0, 100.0, 51)
+    truth = np.array([[0.0, 2.5e-3, -3e-3], [-2.5e-3, 0.0, -2e-3], [3e-3, 2e-3, 0.0]])
+    E = np.tile(truth, (51, 1, 1)) + np.eye(3) * 0.005
+    E[:5] += 1.0  # wild early estimates
+    fig = fig_misalignment_convergence(t, E, final=truth, final_sigma=np.full((3, 3), 1e-5), truth=truth)
+    axes = fig.get_axes()
+    assert [a.get_title() for a in axes] == [f"δΨ_{p} (arcsec)" for p in ("xy", "xz", "yx", "yz", "zx", "zy")]
+    (tr,) = _line_values(axes[0], "truth")
+    np.testing.assert_allclose(tr, 2.5e-3 / ARCSEC_RAD)
+    lo, hi = axes[0].get_ylim()
+    assert lo < 2.5e-3 / ARCSEC_RAD < hi and hi - lo < 100.0  # the 1 rad early values are off the axes
+    with pytest.raises(ValueError, match="E_hist"):
+        fig_misalignment_convergence(t, E[:, :2])
 
 
 def _run(scale, t_hold=60.0):

@@ -121,7 +121,7 @@ def test_calibrate_report_without_closed_loop_or_diagnostics(tmp_path, paper_run
     path = write_report(tmp_path, dataset=ds, results={"batch": batch_like}, headline_method="batch")
     text, page = _parse(path)
     assert "closed-loop" not in page.ids and "table-closed-loop" not in page.tables
-    assert "Fig. 1 not drawn" in text and "Fig. 2 not drawn" in text
+    assert "Fig. 1 not drawn" in text and "Fig. 2 not drawn" in text and "Misalignment history not drawn" in text
     assert len(page.imgs) == 1  # the normalised errors (truth is known)
     assert sorted(p.name for p in (tmp_path / "figures").iterdir()) == ["fig6_normalised_error.png"]
     assert "a warning &lt;with&gt; markup" in text
@@ -136,4 +136,4 @@ def test_report_without_truth(tmp_path, paper_run):
     text, page = _parse(path)
     assert "Normalised errors not drawn: the dataset carries no truth." in text
     assert [r[0] for r in page.tables["table-bias"][1:]][0] == "paper (headline)"
-    assert len(page.imgs) == 2  # Figs. 1 and 2
+    assert len(page.imgs) == 3  # Figs. 1 and 2, the misalignment history

@@ -16,7 +16,7 @@ import numpy as np
 from orbcal.attitude.quaternion import attitude_error, qconj, qmul
 
 __all__ = ["PARAMETERS", "UNDETERMINED_SIGMA", "parameter_values", "truth_values", "normalised_errors",
-           "bias_history", "scale_factor_turns", "loop_series", "find_diagnostic", "determined"]
+           "bias_history", "scale_factor_turns", "misalignment_history", "loop_series", "find_diagnostic", "determined"]
 
 _OFF = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
 # (group, label) of the 12 reported parameters, in table order
@@ -140,6 +140,24 @@ def scale_factor_turns(results):
         return None
     return {"t": t, "estimate": est, "sigma": sig, "axis": np.argmax(np.abs(g), axis=1),
             "about_gyro_axis": exact, "final": r.scale_factor_error, "final_sigma": r.scale_factor_error_sigma}
+
+
+def misalignment_history(results):
+    """The geometric method's RLS history (``rls_history``: ``t`` (K,), ``E`` (K, 3, 3)), or None.
+
+    Returns
+    -------
+    dict or None
+        ``t``, ``E_hist``, and ``final``, ``final_sigma`` (3, 3) the δΨ of the result that holds them.
+    """
+    r, hist = _first(results, ("paper", "geometric"), "rls_history")
+    if not isinstance(hist, Mapping) or "t" not in hist or "E" not in hist:
+        return None
+    t = np.asarray(hist["t"], float)
+    E = np.asarray(hist["E"], float)
+    if t.ndim != 1 or len(t) == 0 or E.shape != (len(t), 3, 3):
+        return None
+    return {"t": t, "E_hist": E, "final": r.misalignment, "final_sigma": r.misalignment_sigma}
 
 
 def loop_series(sim):

@@ -18,9 +18,10 @@ from orbcal.report._plot import (
     new_figure,
     shade_windows,
 )
-from orbcal.units import PPM
+from orbcal.units import ARCSEC, PPM
 
-__all__ = ["fig_bias_convergence", "fig_scale_factor", "fig_normalised_errors", "Z_CLIP"]
+__all__ = ["fig_bias_convergence", "fig_scale_factor", "fig_misalignment_convergence", "fig_normalised_errors",
+           "Z_CLIP"]
 
 Z_CLIP = 8.0  # |z| drawn at most this far; beyond, a triangle at the limit with the value
 
@@ -133,6 +134,52 @@ def fig_scale_factor(t, estimate, sigma, axis, *, about_gyro_axis=None, final=No
         fig.legend(list(seen.values()), list(seen), loc="outside lower center", fontsize=8, ncol=len(seen))
     axes[-1, 0].set_xlabel("manoeuvre time (s)")
     fig.suptitle(title or "Fig. 2 — scale-factor error from each manoeuvre (360° turns), per gyro axis")
+    return fig
+
+
+def fig_misalignment_convergence(t, E_hist, *, final=None, final_sigma=None, truth=None, title=None):
+    """The geometric method's recursive least-squares estimate of ``δΨ`` against time.
+
+    Parameters
+    ----------
+    t : ndarray, shape (K,)
+        Times of the RLS updates (s).
+    E_hist : ndarray, shape (K, 3, 3)
+        The estimate of ``E = M C_SG − I`` after each update; its off-diagonal is ``δΨ`` (rad).
+    final, final_sigma : ndarray, shape (3, 3), optional
+        The reported ``δΨ`` and its 1σ (rad), a line with a ±1σ band.
+    truth : ndarray, shape (3, 3), optional
+        The true ``δΨ`` (rad), dashed.
+    """
+    t = np.asarray(t, float)
+    E = np.asarray(E_hist, float)
+    if E.shape != (len(t), 3, 3):
+        raise ValueError(f"E_hist: expected shape ({len(t)}, 3, 3), got {E.shape}")
+    fig, axes = new_figure(2, 3, sharex=True, width=10.0, height=5.6)
+    off = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
+    for ax, (i, j) in zip(axes.ravel(), off, strict=True):
+        y = E[:, i, j] / ARCSEC
+        td, yd = decimate(t, y)
+        ax.plot(td, yd, color="tab:purple", lw=0.9, label="RLS estimate")
+        f = float(np.asarray(final)[i, j]) / ARCSEC if final is not None else float(y[-1])
+        sg = float(np.asarray(final_sigma)[i, j]) / ARCSEC if final_sigma is not None else 0.0
+        if final is not None:
+            ax.axhline(f, color="k", lw=1.0, label="reported")
+            if final_sigma is not None:
+                ax.axhspan(f - sg, f + sg, color="k", alpha=0.15, lw=0, label="±1σ")
+        tr = float(np.asarray(truth)[i, j]) / ARCSEC if truth is not None else f
+        if truth is not None:
+            ax.axhline(tr, color="crimson", ls="--", lw=1.2, label="truth")
+        # the early estimates (before the rates excite the element) run far off: zoom on the end
+        half = max(6.0 * sg, 1.5 * abs(tr - f), 30.0)
+        ax.set_ylim(0.5 * (f + tr) - half, 0.5 * (f + tr) + half)
+        ax.set_title(f"δΨ_{AXIS_NAMES[i]}{AXIS_NAMES[j]} (arcsec)", fontsize=9)
+        ax.grid(True, alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("time (s)")
+    h, lab = axes[0, 0].get_legend_handles_labels()
+    fig.legend(h, lab, loc="outside lower center", fontsize=8, ncol=len(lab))
+    fig.suptitle(title or "Misalignment by the geometric method: recursive least-squares estimate")
     return fig
 
 

@@ -20,7 +20,12 @@ from pathlib import Path
 from orbcal import __version__
 from orbcal.report import extract
 from orbcal.report._plot import png_bytes
-from orbcal.report.figures import fig_bias_convergence, fig_normalised_errors, fig_scale_factor
+from orbcal.report.figures import (
+    fig_bias_convergence,
+    fig_misalignment_convergence,
+    fig_normalised_errors,
+    fig_scale_factor,
+)
 from orbcal.report.figures_loop import fig_attitude_error, fig_rate, rate_limits
 from orbcal.report.tables import (
     closed_loop_table,
@@ -36,7 +41,7 @@ __all__ = ["write_report", "render_report", "build_figures", "ReportFigure", "FI
 FIGURE_FILES = {
     "fig1": "fig1_bias.png", "fig2": "fig2_scale_factor.png", "fig3": "fig3_rate_uncompensated.png",
     "fig4": "fig4_rate_compensated.png", "attitude": "fig5_attitude_error.png",
-    "normalised": "fig6_normalised_error.png",
+    "normalised": "fig6_normalised_error.png", "misalignment": "fig7_misalignment.png",
 }
 
 _SELF_CHECK = """<script>
@@ -108,6 +113,17 @@ def build_figures(*, dataset, results, closed_loop_runs=None):
             truth=None if truth is None else truth.scale_factor_error),
         "Fig. 2 not drawn: no per-manoeuvre scale-factor estimates (diagnostics key 'turns') among the "
         "results (the paper's method was not run, or the data hold no turn)."))
+    mh = extract.misalignment_history(results)
+    figs.append(_cap(
+        "misalignment", "Misalignment estimate of the geometric method", "calibration",
+        "The recursive least-squares estimate of each off-diagonal element of δΨ as the rate windows come in "
+        "(star-tracker rate against the bias- and scale-compensated gyro rate); the black line is the reported "
+        "δΨ with its ±1σ band" + (", the red dashed line the truth." if truth else "."),
+        None if mh is None else lambda: fig_misalignment_convergence(
+            mh["t"], mh["E_hist"], final=mh["final"], final_sigma=mh["final_sigma"],
+            truth=None if truth is None else truth.misalignment),
+        "Misalignment history not drawn: no recursive least-squares history (diagnostics key 'rls_history') "
+        "among the results (the geometric method was not run)."))
     ne = extract.normalised_errors(results, truth)
     figs.append(_cap(
         "normalised", "Normalised estimation errors", "calibration",
