@@ -54,10 +54,20 @@ def test_parameter_tables_units_z_and_flags():
     srows = _cells(scale)
     assert srows[0][1].text == "-5000"  # δK_x = -0.005 in ppm
     assert srows[1][1].text == "-5000 ± 100"
-    assert all(c.cls == "nd" and c.text == "not determined" for c in srows[2][1:])
+    assert len(srows) == 2 and "Not estimated by: obs." in scale.note  # obs: no δK row
+    assert [r[0].text for r in _cells(bias)] == ["truth", "off (headline)", "obs"]
     mrows = _cells(mis)
     assert mis.columns[1] == "δΨ_xy (arcsec)"
     assert mrows[0][1].text == f"{2.5e-3 / ARCSEC_RAD:.6g}"
+
+
+def test_parameter_tables_mark_one_undetermined_element():
+    r = _result("sf")
+    r.covariance[11, 11] = 0.1**2  # E_zz, i.e. δK_z, not determined (identity C_GS)
+    srows = _cells(parameter_tables({"sf": r, "batch": _result("batch")}, _truth(), headline_method="batch")[1])
+    assert [x[0].text for x in srows] == ["truth", "batch (headline)", "sf"]
+    assert srows[2][3].cls == "nd" and srows[2][3].text == "not determined"
+    assert srows[2][1].text == "-5000 ± 100"
 
 
 def test_parameter_tables_without_truth_have_no_z():

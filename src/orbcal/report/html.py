@@ -144,8 +144,9 @@ def build_figures(*, dataset, results, closed_loop_runs=None):
                 key, title, "closed_loop",
                 "Top: true rate in B (solid) and command (dashed), °/s; middle: rate minus command; bottom: "
                 "the hold, zoomed. Both Figs. 3 and 4 share their axis limits.",
-                None if s is None else (lambda s=s, title=title: fig_rate(
-                    s["t"], s["omega_B"], s["omega_R_B"], t_hold=s["t_hold"], limits=lim, title=title)),
+                None if s is None else (lambda s=s, short=f"Fig. {fig_no} — angular rate in slew and hold, {run}":
+                                        fig_rate(s["t"], s["omega_B"], s["omega_R_B"], t_hold=s["t_hold"],
+                                                 limits=lim, title=short)),
                 f"Fig. {fig_no} not drawn: no {run} run."))
         t_hold = next(iter(series.values()))["t_hold"]
         figs.append(_cap(

@@ -116,10 +116,12 @@ def parameter_tables(results, truth=None, *, headline_method=None):
         With it, a truth row and each estimate's ``z = (estimate − truth)/σ`` (highlighted
         when ``|z| > 3``).
     headline_method : str, optional
-        Marked in the row head.
+        Its row comes first (after the truth), marked in the row head. A method that
+        determines no parameter of a group gets no row there, only a mention in the note.
     """
     tv = truth_values(truth)
-    vals = {m: parameter_values(r) for m, r in results.items()}
+    order = ([headline_method] if headline_method in results else []) + [m for m in results if m != headline_method]
+    vals = {m: parameter_values(results[m]) for m in order}
     tables = []
     for group, (title, unit, scale, si_unit) in _GROUPS.items():
         idx = [k for k, (g, _) in enumerate(PARAMETERS) if g == group]
@@ -128,8 +130,12 @@ def parameter_tables(results, truth=None, *, headline_method=None):
         if tv is not None:
             rows.append([Cell("truth", cls="truth")] + [
                 Cell(f"{tv[k] / scale:.6g}", (f"{tv[k]:.4e} {si_unit}",) if si_unit else (), "truth") for k in idx])
+        skipped = []
         for m, (v, s) in vals.items():
             ok = determined(s)
+            if not ok[idx].any():
+                skipped.append(m)
+                continue
             head = Cell(m + (" (headline)" if m == headline_method else ""), cls="head" if m == headline_method else "")
             row = [head]
             for k in idx:
@@ -147,6 +153,8 @@ def parameter_tables(results, truth=None, *, headline_method=None):
         note = ("Estimate ± 1σ from each estimator; z = (estimate − truth)/σ, highlighted when |z| > 3. "
                 if tv is not None else "Estimate ± 1σ from each estimator (no truth in this dataset). ")
         note += "\"not determined\": the method does not estimate this parameter or the data cannot tell it."
+        if skipped:
+            note += f" Not estimated by: {', '.join(skipped)}."
         tables.append(Table(title, cols, rows, note, key=f"table-{group}"))
     return tables
 
