@@ -1,0 +1,172 @@
+"""The Cramér-Rao bound of [b, vec M] against closed forms, the literature and an independent tool.
+
+Oracles: the least-squares slope of a hold (star noise only), the mean rate of a hold (ARW
+only), the worked bound of ``../shared/references.md`` (93 ppm, 19″; 54 ppm, 11″ at 3 °/s),
+and ``../shared/tools/crlb.py`` (run as a subprocess, never imported) on the Basilisk
+dataset and on a kinematic dataset written to disk.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orbcal.attitude.quaternion import dcm_from_quat, quat_exp
+from orbcal.calibration.batch import calibrate_batch
+from orbcal.calibration.crlb import crlb_for_dataset, crlb_from_trajectory
+from orbcal.guidance.segments import Manoeuvre, build_segments, reference_series
+from orbcal.sim.kinematic import kinematic_dataset
+from orbcal.units import ARCSEC, DEG, DEG_PER_SQRT_H
+
+ROOT = Path(__file__).resolve().parents[2]
+SHARED = ROOT.parent / "shared"
+BSK = SHARED / "data" / "bsk_public"
+TOOL = SHARED / "tools" / "crlb.py"
+
+
+def shared_tool(folder):
+    """``../shared/tools/crlb.py DATASET --json`` (independent of orbcal): (σ_b, σ_M)."""
+    out = subprocess.run([sys.executable, str(TOOL), str(folder), "--json"], capture_output=True, text=True,
+                         check=True, timeout=120)
+    d = json.loads(out.stdout)
+    return np.array(d["gyro_bias_sigma"]), np.array(d["gyro_matrix_sigma"])
+
+
+def worked_sequence(rate, accel):
+    """references.md: per axis a 120 s hold, +360° at ``rate``, a hold, −360°; a final hold."""
+    ms = []
+    for axis in ((1, 0, 0), (0, 1, 0), (0, 0, 1)):
+        ms += [Manoeuvre("hold", duration=120.0),
+               Manoeuvre("rotate", axis_B=axis, angle=2 * np.pi, rate_max=rate, accel=accel, duration=120.0),
+               Manoeuvre("rotate", axis_B=axis, angle=-2 * np.pi, rate_max=rate, accel=accel)]
+    return ms + [Manoeuvre("hold", duration=120.0)]
+
+
+def rates_of(manoeuvres, gyro_hz=10.0, star_hz=5.0):
+    table = build_segments(manoeuvres, np.array([1.0, 0, 0, 0]))
+    t_g = np.arange(0.0, table.t_end, 1.0 / gyro_hz)
+    _, w_B, _ = reference_series(table, t_g)
+    return t_g, w_B, np.arange(0.0, table.t_end, 1.0 / star_hz)
+
+
+def test_hold_star_noise_only_is_the_least_squares_slope():
+    # no ARW: the attitude error is θ0 − b (t − t0); the bias bound is σ_n / sqrt(Σ (t − t̄)²)
+    t_g = np.arange(0.0, 600.0 + 1e-9, 0.1)
+    t_s = np.arange(0.0, 600.0 + 1e-9, 0.5)
+    sig = np.array([3e-5, 5e-5, 2e-4])
+    sb, sM, cov = crlb_from_trajectory(t_g, np.zeros((t_g.size, 3)), t_s, sig, 0.0, 0.0, np.eye(3))
+    expect = sig / np.sqrt(np.sum((t_s - t_s.mean()) ** 2))
+    np.testing.assert_allclose(sb, expect, rtol=1e-6)
+    assert np.all(np.isinf(sM)), "a hold says nothing about M"
+    assert np.all(np.isfinite(cov[:3, :3]))
+
+
+def test_hold_arw_only_is_the_mean_rate():
+    # a perfect star tracker: the bias is the mean rate error over the span, σ_v / sqrt(T)
+    T = 1000.0
+    t_g = np.arange(0.0, T + 1e-9, 0.1)
+    t_s = np.arange(0.0, T + 1e-9, 0.2)
+    arw = 1e-5
+    sb, _, _ = crlb_from_trajectory(t_g, np.zeros((t_g.size, 3)), t_s, np.full(3, 1e-10), arw, 0.0, np.eye(3))
+    np.testing.assert_allclose(sb, arw / np.sqrt(T), rtol=1e-3)
+
+
+@pytest.mark.parametrize("rate, scale_ppm, mis_arcsec", [(1.0 * DEG, 93.0, 19.0), (3.0 * DEG, 54.0, 11.0)])
+def test_worked_bound_of_the_references(rate, scale_ppm, mis_arcsec):
+    # MEMS ARW 0.15 °/√h, star tracker 5″ cross / 35″ boresight at 5 Hz; bias 0.18 °/h
+    t_g, w, t_s = rates_of(worked_sequence(rate, 10.0 * rate))
+    sb, sM, _ = crlb_from_trajectory(t_g, w, t_s, np.array([5.0, 5.0, 35.0]) * ARCSEC, 0.15 * DEG_PER_SQRT_H,
+                                     0.0, np.eye(3))
+    np.testing.assert_allclose(np.diag(sM), scale_ppm * 1e-6, rtol=0.03)
+    np.testing.assert_allclose(sM[~np.eye(3, dtype=bool)], mis_arcsec * ARCSEC, rtol=0.03)
+    if rate == 1.0 * DEG:
+        np.testing.assert_allclose(sb, 8.7e-7, rtol=0.12)
+
+
+def test_one_axis_rotation_observes_only_that_column():
+    t_g, w, t_s = rates_of([Manoeuvre("hold", duration=300.0),
+                            Manoeuvre("rotate", axis_B=(0, 1, 0), angle=2 * np.pi, rate_max=0.02, accel=0.002,
+                                      duration=300.0)])
+    sb, sM, cov = crlb_from_trajectory(t_g, w, t_s, np.full(3, 3e-5), 4e-5, 0.0, np.eye(3))
+    assert np.all(np.isfinite(sb)) and np.all(np.isfinite(sM[:, 1]))
+    assert np.all(np.isinf(sM[:, [0, 2]]))
+    assert np.all(sM[:, 1] < 1e-3)
+
+
+def test_bsk_public_matches_the_independent_tool():
+    from orbcal.telemetry.reader import read_dataset
+
+    ds = read_dataset(BSK)
+    sb, sM, _ = crlb_for_dataset(ds, ds.truth)
+    tb, tM = shared_tool(BSK)
+    np.testing.assert_allclose(sb, tb, rtol=0.01)
+    np.testing.assert_allclose(sM, tM, rtol=0.01)
+    # ../shared/data/README.md: about 6.7e-7 rad/s and 1.3e-4 to 1.7e-4
+    np.testing.assert_allclose(sb, 6.7e-7, rtol=0.02)
+    assert 1.3e-4 < sM.min() and sM.max() < 1.75e-4
+
+
+def test_written_kinematic_dataset_matches_the_independent_tool(tmp_path):
+    from orbcal.telemetry.writer import write_dataset
+
+    rng = np.random.default_rng(4)
+    q_BG = quat_exp(np.array([0.2, -0.1, 0.3]))
+    q_BS = quat_exp(np.array([0.0, np.pi / 3, 0.2]))
+    q_BS_act = quat_exp(np.array([0.0, np.pi / 3 + 1e-3, 0.2]))
+    C_GS = dcm_from_quat(q_BG).T @ dcm_from_quat(q_BS)
+    M = (np.eye(3) + np.diag([3e-3, -2e-3, 1e-3]) + 1e-3) @ C_GS
+    ms = [Manoeuvre("hold", duration=60.0)]
+    for axis in ((1, 0, 0), (0, 1, 0), (0, 0, 1)):
+        ms.append(Manoeuvre("rotate", axis_B=axis, angle=3.0, rate_max=0.03, accel=0.003, duration=60.0))
+    sig = np.array([8.0, 8.0, 50.0]) * ARCSEC
+    ds = kinematic_dataset(ms, rng=rng, b_G=(1e-4, 0, -1e-4), M=M, q_BG=q_BG, q_BS=q_BS, q_BS_actual=q_BS_act,
+                           arw=3e-5, star_sigma=sig)
+    tr = ds.truth
+    write_dataset(tmp_path, gyro_t=ds.gyro.t, omega_G=ds.gyro.omega_G, star_t=ds.star.t, q_IS=ds.star.q_IS,
+                  meta={"q_BG": q_BG.tolist(), "q_BS": q_BS.tolist(), "gyro_arw": 3e-5, "gyro_rrw": 0.0,
+                        "star_sigma": sig.tolist()},
+                  truth={"gyro_bias": tr.gyro_bias.tolist(), "gyro_matrix": M.tolist(),
+                         "q_BS_actual": q_BS_act.tolist(), "method": "truth"},
+                  truth_table={"t": tr.t, "q0": tr.q_IB[:, 0], "q1": tr.q_IB[:, 1], "q2": tr.q_IB[:, 2],
+                               "q3": tr.q_IB[:, 3], "wx": tr.omega_B[:, 0], "wy": tr.omega_B[:, 1],
+                               "wz": tr.omega_B[:, 2]})
+    sb, sM, _ = crlb_for_dataset(ds, tr)
+    tb, tM = shared_tool(tmp_path)
+    np.testing.assert_allclose(sb, tb, rtol=0.02)
+    np.testing.assert_allclose(sM, tM, rtol=0.02)
+
+
+def test_bound_from_an_estimate_is_the_bound_from_the_truth():
+    ms = [Manoeuvre("hold", duration=200.0),
+          Manoeuvre("rotate", axis_B=(1, 0, 0), angle=3.0, rate_max=0.02, accel=0.002, duration=200.0)]
+    ds = kinematic_dataset(ms, rng=np.random.default_rng(2), b_G=(1e-4, 2e-4, 0), arw=4e-5,
+                           star_sigma=np.array([6.0, 6.0, 45.0]) * ARCSEC)
+    cal = calibrate_batch(ds)
+    sb_t, sM_t, _ = crlb_for_dataset(ds, ds.truth)
+    sb_e, sM_e, _ = crlb_for_dataset(ds, cal)
+    np.testing.assert_allclose(sb_e, sb_t, rtol=0.01)
+    np.testing.assert_allclose(sM_e[:, 0], sM_t[:, 0], rtol=0.01)
+    # the noise of the measured rate must not pose as rotation about y and z
+    assert np.all(np.isinf(sM_t[:, 1:])) and np.all(sM_e[:, 1:] > 1.0)
+
+
+def test_random_walk_bias_bounds_the_mean():
+    # with a rate random walk the mean bias over the span is known better than the bias at
+    # the end (the filter state), but worse than a constant bias
+    t_g, w, t_s = rates_of(worked_sequence(1.0 * DEG, 0.1 * DEG))
+    args = (t_g, w, t_s, np.array([5.0, 5.0, 35.0]) * ARCSEC, 0.15 * DEG_PER_SQRT_H)
+    sb0, sM0, _ = crlb_from_trajectory(*args, 0.0, np.eye(3))
+    sb1, sM1, cov = crlb_from_trajectory(*args, 3e-8, np.eye(3))
+    assert np.all(sb1 > sb0)
+    assert np.all(sM1 >= sM0 * (1 - 1e-9))
+    assert np.allclose(cov, cov.T)
+
+
+def test_bad_shapes_are_named():
+    with pytest.raises(ValueError, match="omega_S"):
+        crlb_from_trajectory(np.arange(5.0), np.zeros((4, 3)), np.arange(3.0), np.ones(3), 0.0, 0.0, np.eye(3))
+    with pytest.raises(ValueError, match="star_sigma"):
+        crlb_from_trajectory(np.arange(5.0), np.zeros((5, 3)), np.arange(3.0), np.ones(2), 0.0, 0.0, np.eye(3))
