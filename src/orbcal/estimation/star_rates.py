@@ -179,7 +179,7 @@ def star_rates(t, q_IS, *, window_s=10.0, degree=2, centres="all", star_sigma=No
     t = np.ascontiguousarray(t, float)
     q = np.ascontiguousarray(q_IS, float)
     if q.shape != t.shape + (4,) or t.ndim != 1 or len(t) < 4:
-        raise ValueError(f"Expected t (N,) and q_IS (N, 4) with N >= 4, got {t.shape}, {q.shape}")
+        raise ValueError(f"Expected t of shape (N,) and q_IS of shape (N, 4) with N >= 4, got {t.shape}, {q.shape}")
     if degree not in (1, 2):
         raise ValueError(f"Expected degree 1 or 2, got {degree}")
     if gap_s is None:

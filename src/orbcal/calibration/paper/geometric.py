@@ -108,21 +108,29 @@ def misalignment_geometric(ds, bias_G, dK, *, cov_bias=None, window_s=10.0, min_
         H[:, i, 3 * i:3 * i + 3] = x
     S2 = prep.star_sigma**2
     Rk = prep.arw**2 * walk[:, None, None] * np.eye(3) + white[:, None, None] * (C_GS * S2) @ C_GS.T
-    sol = rls(H, z, Rk, lam=lam, P0=np.eye(9))  # diffuse prior (σ = 1) keeps it defined
+    # a diffuse prior keeps undetermined columns defined: its information is 1e-6 of one
+    # window's, far below the data's, yet not so small that the first update loses precision
+    Rinv = np.linalg.inv(Rk)
+    info1 = np.max(np.einsum("kji,kjl,kli->k", H, Rinv, H)) / 9.0
+    p0 = 1e6 / info1
+    sol = rls(H, z, Rk, lam=lam, P0=np.eye(9) * p0)
     r_vec, P = sol.x, sol.P
     resid = z - np.einsum("kij,j->ki", H, r_vec)
-    chi2 = float(np.einsum("ki,kij,kj->", resid, np.linalg.inv(Rk), resid))
+    chi2 = float(np.einsum("ki,kij,kj->", resid, Rinv, resid))
     chi2_dof = chi2 / max(3 * K - 9, 1)
+    # not determined: the data hardly reduced the diffuse prior (a test of the geometry,
+    # independent of the noise levels)
+    undetermined = np.diag(P) > 0.01 * p0
     P = P * max(1.0, chi2_dof)
     # leak of the bias error: z ∋ −ε_b  ->  vec R̂ ∋ J ε_b
-    J = -P @ np.einsum("kji,kjl->il", H, np.linalg.inv(Rk)) / max(1.0, chi2_dof)
+    # (the compensated gyro carries (I + E_c)⁻¹ (−ε_b))
+    J = -P @ np.einsum("kji,kjl->il", H, Rinv) / max(1.0, chi2_dof) / (1.0 + E_c)
     P_tot = P + J @ P_b @ J.T
     scale = np.repeat(1.0 + E_c, 3)  # E_ij = R_ij (1 + E_c,ii) off the diagonal
     E = (scale * r_vec).reshape(3, 3)
     E[np.diag_indices(3)] = E_c + np.diag(r_vec.reshape(3, 3)) * (1.0 + E_c)
     cov_E = scale[:, None] * P_tot * scale[None, :]
     cov_E_b = scale[:, None] * (J @ P_b)
-    undetermined = np.sqrt(np.diag(cov_E)) > 0.5 * np.sqrt(LARGE_E_VAR)
     cov_E[undetermined, :] = np.nan
     cov_E[:, undetermined] = np.nan
     cov_E[undetermined, undetermined] = np.nan

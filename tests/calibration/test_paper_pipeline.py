@@ -1,0 +1,134 @@
+"""The paper's pipeline on paper-like data: accuracy targets of issue 3, honesty, robustness."""
+
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _paper_scenarios import B_G, DK, DPSI, paper_dataset
+
+from orbcal.attitude.quaternion import qmul, quat_exp
+from orbcal.calibration.paper import calibrate_paper
+
+OFF = ~np.eye(3, dtype=bool)
+BSK = Path(__file__).resolve().parents[3] / "shared" / "data" / "bsk_public"
+
+
+def _errors(r, b=B_G, dK=DK, dPsi=DPSI):
+    return (r.bias_G - b, r.scale_factor_error - dK, (r.misalignment - dPsi)[OFF],
+            r.bias_sigma, r.scale_factor_error_sigma, r.misalignment_sigma[OFF])
+
+
+def _check_targets(r, nsigma=3.0, **truth):
+    eb, ek, ep, sb, sk, sp = _errors(r, **truth)
+    assert np.all(np.abs(eb) < 3e-6), eb
+    assert np.all(np.abs(ek) < 6e-4), ek
+    assert np.all(np.abs(ep) < 6e-4), ep
+    for e, s in ((eb, sb), (ek, sk), (ep, sp)):
+        assert np.all(np.abs(e) < nsigma * s), (e, s)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_paper_scenario_meets_the_targets(seed):
+    res = calibrate_paper(paper_dataset(seed))
+    assert set(res) == {"paper", "observer", "accumulated", "scale_factor", "geometric"}
+    _check_targets(res["paper"])
+    # the cross-check agrees with the observer
+    acc, obs = res["accumulated"], res["observer"]
+    assert np.all(np.abs(acc.bias_G - obs.bias_G) < 4 * np.hypot(acc.bias_sigma, obs.bias_sigma))
+
+
+def test_combined_result_and_its_diagnostics():
+    ds = paper_dataset(4)
+    res = calibrate_paper(ds)
+    r = res["paper"]
+    assert r.method == "paper"
+    np.testing.assert_allclose(r.bias_G, res["observer"].bias_G, rtol=0, atol=0)
+    np.testing.assert_allclose(r.scale_factor_error, res["scale_factor"].scale_factor_error, atol=1e-15)
+    np.testing.assert_allclose(r.misalignment, res["geometric"].misalignment, atol=1e-15)
+    C = r.covariance
+    assert C.shape == (12, 12) and np.allclose(C, C.T, atol=0)
+    assert np.min(np.linalg.eigvalsh(C)) > 0
+    d = r.diagnostics
+    h = d["bias_history"]
+    assert h["b_hat"].shape == (len(h["t"]), 3)
+    t0, t1 = d["steady_window"]
+    assert t0 < t1 and len(d["steady_windows"]) == 7
+    assert len(d["turns"]) == 6
+    assert {"gyro_axis", "t_start", "estimate", "sigma"} <= set(d["turns"][0])
+    assert d["rejected_star_samples"] == 0
+    assert np.isfinite(d["condition_number"])
+    assert not r.warnings
+    # the contract's view of it
+    c = r.to_contract()
+    assert np.allclose(c["scale_factor_error"], r.scale_factor_error) and len(c["misalignment"]) == 3
+
+
+def test_per_method_results_report_what_they_do_not_estimate():
+    res = calibrate_paper(paper_dataset(5, noise=False))
+    assert np.all(res["observer"].M_sigma > 0.05)
+    assert np.all(res["scale_factor"].bias_sigma > 1e-3)
+    assert np.all(res["geometric"].bias_sigma > 1e-3)
+    assert all(any("large σ" in w or "nominal" in w for w in res[m].warnings)
+               for m in ("observer", "accumulated", "scale_factor", "geometric"))
+    # without noise the combined estimate is exact (second pass removes the coupling)
+    eb, ek, ep, *_ = _errors(res["paper"])
+    assert np.max(np.abs(eb)) < 1e-9 and np.max(np.abs(ek)) < 1e-7 and np.max(np.abs(ep)) < 1e-8
+
+
+@pytest.mark.parametrize("variant", ["tilted", "increment", "no_spec"])
+def test_robust_to_mountings_gyro_kind_and_missing_specs(variant):
+    kw = {
+        "tilted": dict(q_BG=(np.cos(0.3), 0.0, 0.6 * np.sin(0.3), 0.8 * np.sin(0.3)),
+                       q_BS=(np.cos(np.pi / 8), np.sin(np.pi / 8), 0.0, 0.0)),
+        "increment": dict(output="increment"),
+        "no_spec": dict(state_spec=False),
+    }[variant]
+    res = calibrate_paper(paper_dataset(21, **kw))
+    _check_targets(res["paper"])
+    if variant == "no_spec":
+        n = res["paper"].diagnostics["noise"]
+        assert n["source"] == {"gyro_arw": "estimated", "star_sigma": "estimated"}
+        assert any("estimated from the data" in w for w in res["paper"].warnings)
+
+
+def test_gaps_outliers_and_sign_flips():
+    ds = paper_dataset(22)
+    t, q = ds.star.t, ds.star.q_IS.copy()
+    rng = np.random.default_rng(3)
+    keep = ~(((t > 200) & (t < 260)) | ((t > 800) & (t < 830)) | ((t > 2000) & (t < 2003.3)))
+    idx = rng.choice(np.flatnonzero(keep), 12, replace=False)
+    q[idx] = qmul(q[idx], quat_exp(rng.standard_normal((12, 3)) * 0.005))
+    q[::5] *= -1.0
+    star = dataclasses.replace(ds.star, t=t[keep], q_IS=q[keep])
+    res = calibrate_paper(dataclasses.replace(ds, star=star))
+    r = res["paper"]
+    assert r.diagnostics["rejected_star_samples"] == 12
+    assert any("rejected as outliers" in w for w in r.warnings)
+    _check_targets(r)
+    # no steady window reaches into a gap or its settling
+    for a, b in r.diagnostics["steady_windows"]:
+        assert not (a < 260 + 60 and b > 200)
+
+
+def test_speed_of_the_whole_pipeline():
+    ds = paper_dataset(23)
+    calibrate_paper(ds)  # compile / warm caches
+    t0 = time.perf_counter()
+    calibrate_paper(ds)
+    assert time.perf_counter() - t0 < 3.0
+
+
+@pytest.mark.skipif(not BSK.is_dir(), reason="shared/data/bsk_public not present")
+def test_basilisk_dataset_within_three_sigma():
+    from orbcal.telemetry.reader import read_dataset
+
+    ds = read_dataset(BSK)
+    r = calibrate_paper(ds)["paper"]
+    tr = ds.truth
+    eb, ek, ep, sb, sk, sp = _errors(r, b=tr.gyro_bias, dK=tr.scale_factor_error, dPsi=tr.misalignment)
+    for e, s in ((eb, sb), (ek, sk), (ep, sp)):
+        assert np.all(np.abs(e) < 3.0 * s), (e, s)
+    # several times the Cramér-Rao bound at most (6.7e-7 rad/s; 1.3e-4 to 1.7e-4 for M)
+    assert np.all(sb < 3 * 6.7e-7) and np.all(sk < 3 * 1.7e-4) and np.all(sp < 3 * 1.7e-4)
