@@ -28,6 +28,7 @@ from orbcal.report.figures import (
 )
 from orbcal.report.figures_loop import fig_attitude_error, fig_rate, rate_limits
 from orbcal.report.tables import (
+    Table,
     closed_loop_table,
     data_table,
     parameter_tables,
@@ -183,6 +184,14 @@ def _provenance(provenance, dataset):
     return p
 
 
+def _prov_value(v) -> str:
+    if isinstance(v, list | tuple):
+        return ", ".join(str(x) for x in v)
+    if isinstance(v, dict):
+        return "; ".join(f"{k} = {_prov_value(x)}" for k, x in v.items())
+    return str(v)
+
+
 def render_report(*, dataset, results, headline_method, scenario=None, closed_loop=None, closed_loop_runs=None,
                   provenance=None, figures=None) -> str:
     """The report's HTML text (see :func:`write_report`); ``figures`` from :func:`build_figures`."""
@@ -204,14 +213,18 @@ def render_report(*, dataset, results, headline_method, scenario=None, closed_lo
     titles = dict(sections)
 
     parts.append(f'<h2 id="provenance">{titles["provenance"]}</h2><dl class="prov">')
-    parts += [f"<dt>{e(str(k))}</dt><dd>{e(str(v))}</dd>" for k, v in prov.items()]
+    parts += [f"<dt>{e(str(k))}</dt><dd>{e(_prov_value(v))}</dd>" for k, v in prov.items()]
     parts.append("</dl>")
 
     parts.append(f'<h2 id="specs">{titles["specs"]}</h2>')
-    if scenario is not None:
-        parts.append('<details open><summary>Scenario (resolved)</summary><div class="scroll kv">'
-                     + scenario_table(scenario).to_html() + "</div></details>")
     parts.append('<div class="kv">' + sensor_table(dataset).to_html() + "</div>")
+    if scenario is not None:
+        sc = scenario_table(scenario)
+        half = (len(sc.rows) + 1) // 2
+        left = Table(sc.title, sc.columns, sc.rows[:half], key=sc.key)
+        right = Table(sc.title + " (continued)", sc.columns, sc.rows[half:])
+        parts.append('<details open><summary>Scenario (resolved)</summary><div class="kv two">'
+                     + left.to_html() + right.to_html() + f'</div><p class="note">{e(sc.note)}</p></details>')
 
     parts.append(f'<h2 id="data">{titles["data"]}</h2><div class="kv">' + data_table(dataset, results).to_html()
                  + "</div>")
