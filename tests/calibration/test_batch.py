@@ -21,7 +21,7 @@ from orbcal.calibration.batch import PRIOR_SIGMA_M, calibrate_batch
 from orbcal.calibration.crlb import crlb_for_dataset
 from orbcal.guidance.segments import Manoeuvre
 from orbcal.sim.kinematic import kinematic_dataset
-from orbcal.telemetry.dataset import SensorSpec, StarStream
+from orbcal.telemetry.dataset import GyroStream, SensorSpec, StarStream
 from orbcal.units import ARCSEC
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -141,6 +141,32 @@ def test_outliers_are_rejected_counted_and_do_not_bias():
     assert np.all(np.abs(shift) < 0.1)
     assert np.all(np.abs(z_scores(res, ds.truth)) < 3.0)
     assert any("rejected as outliers" in w for w in res.warnings)
+
+
+def test_a_burst_of_garbage_is_rejected_without_losing_the_attitude():
+    ds = dataset(40)
+    rng = np.random.default_rng(1)
+    q = ds.star.q_IS.copy()
+    q[5000:5200] = qmul(q[5000:5200], quat_exp(0.3 * rng.standard_normal((200, 3))))  # 40 s of nonsense
+    res = calibrate_batch(dataclasses.replace(ds, star=StarStream(t=ds.star.t, q_IS=q)))
+    assert res.diagnostics["rejected_star_samples"] == 200 and res.diagnostics["reinitialisations"] == 0
+    assert np.all(np.abs(z_scores(res, ds.truth)) < 3.0)
+
+
+def test_gaps_and_irregular_sampling():
+    ds = dataset(41)
+    rng = np.random.default_rng(2)
+    keep = rng.random(ds.star.t.size) > 0.3
+    keep[3000:3500] = False  # a 100 s star-tracker gap
+    g = np.ones(ds.gyro.t.size, bool)
+    g[10000:10050] = False  # a 5 s gyro gap
+    g[rng.choice(np.arange(1, ds.gyro.t.size), 500, replace=False)] = False
+    ds = dataclasses.replace(ds, star=StarStream(t=ds.star.t[keep], q_IS=ds.star.q_IS[keep]),
+                             gyro=GyroStream(t=ds.gyro.t[g], omega_G=ds.gyro.omega_G[g]))
+    res = calibrate_batch(ds)
+    assert np.all(np.abs(z_scores(res, ds.truth)) < 3.0)
+    ratio = sigma_ratio(res, ds)
+    assert np.all((ratio > 1 / 1.2) & (ratio < 1.2))
 
 
 def test_tilted_mountings():

@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from orbcal._jit import jit
-from orbcal.attitude.kernels import qerror_into, qpropagate_inplace
+from orbcal.attitude.kernels import qconj_into, qerror_into, qmul_into, qpropagate_inplace
 
 __all__ = ["filter_pass", "STATUS_UNUSED", "STATUS_ACCEPTED", "STATUS_REJECTED", "STATUS_INIT"]
 
@@ -229,6 +229,21 @@ def _update(P, x, n, nu, R, gate, do_gate, U, K, out_S):
 
 
 @jit
+def _pair_consistent(q_post_a, q_pred_b, q_meas_a, q_meas_b, dt, R, arw, gate, w4, w4b, w4c, r3):
+    """Do two star samples agree with each other through the gyro (chi-square, 3 dof, with
+    the noise of both samples and the ARW in between)?"""
+    qconj_into(q_post_a, w4c)
+    qmul_into(w4c, q_pred_b, w4)  # the gyro's rotation from a to b
+    qconj_into(q_meas_a, w4c)
+    qmul_into(w4c, q_meas_b, w4b)  # the star tracker's
+    qerror_into(w4, w4b, r3)
+    d2 = 0.0
+    for k in range(3):
+        d2 += r3[k] * r3[k] / (2.0 * R[k] + arw * arw * dt)
+    return d2 < gate
+
+
+@jit
 def _reinit(P, x, n, R):
     """Restart the attitude: δθ forgets everything, its variance is the star noise."""
     for r in range(n):
@@ -339,6 +354,12 @@ def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, use, j0, Minv, arw, rrw, R, gat
     n_reinit = 0
     accepted_since_init = 0
     consec_rej = 0
+    consistent_run = 0  # consecutive rejected samples that agree with each other
+    j_last = j
+    w4 = np.zeros(4)
+    w4b = np.zeros(4)
+    w4c = np.zeros(4)
+    r3 = np.zeros(3)
     dT = 0.0
     j_first = j
     for j in range(j_first + 1, Ns):
@@ -395,9 +416,16 @@ def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, use, j0, Minv, arw, rrw, R, gat
             status[j] = STATUS_REJECTED
             nis_out[j] = -nis
             consec_rej += 1
+            if (estimate and consec_rej >= 2 and status[j_last] == STATUS_REJECTED and use[j] != 0
+                    and _pair_consistent(q_post[j_last], q_pred[j], q_meas[j_last], q_meas[j],
+                                         t_s[j] - t_s[j_last], R, arw, gate, w4, w4b, w4c, r3)):
+                consistent_run += 1
+            else:
+                consistent_run = 0
             limit = 5 if accepted_since_init == 0 else 50
-            if consec_rej >= limit:
-                # the attitude was lost (or started on an outlier): restart here
+            if consec_rej >= limit and consistent_run >= 4:
+                # the attitude was lost (or started on an outlier), and the star tracker
+                # agrees with itself (not a burst of garbage): restart here
                 if accepted_since_init == 0:
                     status[j_init] = STATUS_REJECTED
                 else:
@@ -409,11 +437,13 @@ def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, use, j0, Minv, arw, rrw, R, gat
                 j_init = j
                 accepted_since_init = 0
                 consec_rej = 0
+                consistent_run = 0
         else:
             status[j] = STATUS_ACCEPTED
             nis_out[j] = nis
             accepted_since_init += 1
             consec_rej = 0
+            consistent_run = 0
         # fold δθ into the attitude (reset)
         if estimate and status[j] != STATUS_INIT:
             for k in range(3):
@@ -423,4 +453,5 @@ def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, use, j0, Minv, arw, rrw, R, gat
             qpropagate_inplace(q, phi)
         for k in range(4):
             q_post[j, k] = q[k]
+        j_last = j
     return n_reinit
