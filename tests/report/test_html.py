@@ -137,3 +137,14 @@ def test_report_without_truth(tmp_path, paper_run):
     assert "Normalised errors not drawn: the dataset carries no truth." in text
     assert [r[0] for r in page.tables["table-bias"][1:]][0] == "paper (headline)"
     assert len(page.imgs) == 3  # Figs. 1 and 2, the misalignment history
+
+
+def test_rewrite_drops_stale_figures_and_empty_results(tmp_path, paper_run):
+    _, ds, results, _, _ = paper_run
+    write_report(tmp_path, dataset=ds, results=results, headline_method="paper")
+    assert (tmp_path / "figures" / "fig1_bias.png").exists()
+    (tmp_path / "figures" / "mine.png").write_bytes(b"x")  # not the report's: left alone
+    path = write_report(tmp_path, dataset=ds, results={}, headline_method="paper")
+    assert sorted(p.name for p in (tmp_path / "figures").iterdir()) == ["mine.png"]
+    text, page = _parse(path)
+    assert "No calibration result was given." in text and "table-data" in page.tables

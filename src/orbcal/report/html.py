@@ -270,6 +270,9 @@ def write_report(out_dir, *, dataset, results, headline_method, scenario=None, c
                  closed_loop_runs=None, provenance=None) -> Path:
     """Write ``out_dir/report.html`` (self-contained) and ``out_dir/figures/*.png``.
 
+    A figure file of :data:`FIGURE_FILES` that this report does not draw is removed, so the
+    folder never shows a figure of an earlier run.
+
     Parameters
     ----------
     out_dir : str or Path
@@ -302,6 +305,9 @@ def write_report(out_dir, *, dataset, results, headline_method, scenario=None, c
     for f in figures:
         if f.png is not None:
             (fig_dir / f.filename).write_bytes(f.png)
+    drawn = {f.filename for f in figures if f.png is not None}
+    for name in set(FIGURE_FILES.values()) - drawn:  # a figure of an earlier report in the same folder
+        (fig_dir / name).unlink(missing_ok=True)
     text = render_report(dataset=dataset, results=results, headline_method=headline_method, scenario=scenario,
                          closed_loop=closed_loop, closed_loop_runs=closed_loop_runs, provenance=provenance,
                          figures=figures)
