@@ -13,8 +13,6 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from orbcal.attitude.quaternion import attitude_error, qconj, qmul
-
 __all__ = ["PARAMETERS", "UNDETERMINED_SIGMA", "parameter_values", "truth_values", "normalised_errors",
            "bias_history", "scale_factor_turns", "misalignment_history", "loop_series", "find_diagnostic", "determined"]
 
@@ -173,15 +171,15 @@ def loop_series(sim):
         ``t`` (N,) s, ``omega_B``, ``omega_R_B`` (N, 3) rad/s, ``t_hold`` s,
         ``pointing_error_rad``, ``knowledge_error_rad`` (N,) rad, ``rate_error_rad_s`` (N,).
     """
-    p = sim.params
-    offset = qmul(p.q_BS_actual, qconj(p.q_BS))
-    q_IB_st = qmul(sim.q_IB, offset)
+    from orbcal.sim.closed_loop import error_series
+
+    errs = error_series(sim)
     return {
         "t": np.asarray(sim.t_gyro, float),
         "omega_B": np.asarray(sim.omega_B, float),
         "omega_R_B": np.asarray(sim.omega_R_B, float),
         "t_hold": float(sim.segments.t0[-1]),
-        "pointing_error_rad": np.linalg.norm(attitude_error(sim.q_IR, q_IB_st), axis=1),
-        "knowledge_error_rad": np.linalg.norm(attitude_error(q_IB_st, sim.q_IB_est), axis=1),
-        "rate_error_rad_s": np.linalg.norm(sim.omega_B - sim.omega_R_B, axis=1),
+        "pointing_error_rad": errs["pointing_error_rad"],
+        "knowledge_error_rad": errs["knowledge_error_rad"],
+        "rate_error_rad_s": errs["rate_error_rad_s"],
     }

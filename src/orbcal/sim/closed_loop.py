@@ -24,7 +24,7 @@ from orbcal.calibration.result import CalibrationResult
 from orbcal.scenario.builder import SimParams, build_params
 from orbcal.sim.simulator import OnboardCorrection, SimResult, simulate
 
-__all__ = ["experiment_params", "run_closed_loop", "hold_metrics"]
+__all__ = ["experiment_params", "run_closed_loop", "hold_metrics", "error_series"]
 
 SETTLE_WINDOW_S = 2.0
 
@@ -46,15 +46,31 @@ def experiment_params(params: SimParams) -> SimParams:
     return build_params(Scenario.model_validate(data))
 
 
+def error_series(r: SimResult) -> dict:
+    """The error histories of a run (N,) at its gyro times: ``pointing_error_rad`` (the body
+    frame as the star tracker realises it, ``q_IB ⊗ q_BS,actual ⊗ conj(q_BS)``, against the
+    command), ``pointing_error_abs_rad`` (the true body frame against the command),
+    ``knowledge_error_rad`` (the onboard estimate against the star tracker's body frame),
+    ``rate_error_rad_s`` (true minus commanded body rate)."""
+    p = r.params
+    q_IB_st = qmul(r.q_IB, qmul(p.q_BS_actual, qconj(p.q_BS)))
+    return {
+        "pointing_error_rad": np.linalg.norm(attitude_error(r.q_IR, q_IB_st), axis=1),
+        "pointing_error_abs_rad": np.linalg.norm(attitude_error(r.q_IR, r.q_IB), axis=1),
+        "knowledge_error_rad": np.linalg.norm(attitude_error(q_IB_st, r.q_IB_est), axis=1),
+        "rate_error_rad_s": np.linalg.norm(r.omega_B - r.omega_R_B, axis=1),
+    }
+
+
 def hold_metrics(r: SimResult) -> dict:
     """The contract's metrics over the final hold of a slew-and-hold run."""
     p = r.params
     t_hold = float(r.segments.t0[-1])
     hold = r.t_gyro >= t_hold
-    offset = qmul(p.q_BS_actual, qconj(p.q_BS))  # the star tracker's realisation of B
-    e = np.linalg.norm(attitude_error(r.q_IR[hold], qmul(r.q_IB[hold], offset)), axis=1)
-    e_abs = np.linalg.norm(attitude_error(r.q_IR[hold], r.q_IB[hold]), axis=1)
-    we = np.linalg.norm(r.omega_B[hold] - r.omega_R_B[hold], axis=1)
+    errs = error_series(r)
+    e = errs["pointing_error_rad"][hold]
+    e_abs = errs["pointing_error_abs_rad"][hold]
+    we = errs["rate_error_rad_s"][hold]
     t = r.t_gyro[hold]
     late = t >= t_hold + 0.5 * (t[-1] - t_hold)
     band = 2.0 * np.sqrt(np.mean(e[late] ** 2))
