@@ -64,9 +64,9 @@ def _print_bound(ev, title, requirement=None):
         tab.add_column(c, justify="right")
     mis = ev["sigma_misalignment_arcsec"]
     for i in range(3):
-        row = [_AX[i], _fmt(ev["sigma_bias_deg_h"][i], ".3f"), _fmt(ev["sigma_bias_rad_s"][i], ".2e"),
-               _fmt(ev["sigma_scale_ppm"][i], ".1f")]
-        row += ["—" if i == j else _fmt(mis[i, j], ".2f") for j in range(3)]
+        row = [_AX[i], _fmt(ev["sigma_bias_deg_h"][i], ".3g"), _fmt(ev["sigma_bias_rad_s"][i], ".2e"),
+               _fmt(ev["sigma_scale_ppm"][i], ".3g")]
+        row += ["—" if i == j else _fmt(mis[i, j], ".3g") for j in range(3)]
         tab.add_row(*row)
     console.print(tab)
     if requirement is not None:
