@@ -54,18 +54,20 @@ def main():
     hours = float(args[0]) if args else 24.0
     rrw = 1e-8 if "--rrw" in sys.argv else 0.0
     ds = make_dataset(hours, rrw, "--nospec" not in sys.argv)
+    if "--nospec" in sys.argv:
+        print("(no noise specs: estimated from the data)")
     calibrate_batch(make_dataset(0.2, rrw, True))  # compile (cached) outside the timing
     r, w = os.pipe()
     pid = os.fork()
     if pid == 0:  # child: the calibration alone
         os.close(r)
         base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = calibrate_batch(ds)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         with os.fdopen(w, "wb") as f:
-            f.write(np.concatenate([[wall, base, peak], res.bias_G, res.M.ravel(),
+            f.write(np.concatenate([[wall, cpu, base, peak], res.bias_G, res.M.ravel(),
                                     res.bias_sigma, res.M_sigma.ravel(),
                                     [res.diagnostics["iterations"]]]).astype(float).tobytes())
         os._exit(0)
@@ -73,15 +75,16 @@ def main():
     with os.fdopen(r, "rb") as f:
         out = np.frombuffer(f.read(), float)
     os.waitpid(pid, 0)
-    wall, base, peak = out[:3]
-    b, M, sb, sM, iters = out[3:6], out[6:15].reshape(3, 3), out[15:18], out[18:27].reshape(3, 3), int(out[27])
+    wall, cpu, base, peak = out[:4]
+    b, M, sb, sM, iters = out[4:7], out[7:16].reshape(3, 3), out[16:19], out[19:28].reshape(3, 3), int(out[28])
     T = ds.truth
     zb = (b - T.gyro_bias) / sb
     zM = (M - T.gyro_matrix) / sM
-    cb, cM, _ = crlb_for_dataset(ds, T)
+    noise = {"gyro_arw": 0.15 * DEG_PER_SQRT_H, "gyro_rrw": rrw, "star_sigma": np.array([6.0, 6.0, 45.0]) * ARCSEC}
+    cb, cM, _ = crlb_for_dataset(ds, T, noise=noise)
     print(f"batch calibration, {hours:g} h: {ds.gyro.t.size} gyro samples, {ds.star.t.size} star samples"
           f"{f', RRW {rrw:.0e}' if rrw else ''}")
-    print(f"  wall time {wall:.2f} s ({iters} passes), peak RSS {peak / 1024:.0f} MB "
+    print(f"  wall time {wall:.2f} s, CPU {cpu:.2f} s ({iters} passes), peak RSS {peak / 1024:.0f} MB "
           f"(the process before: {base / 1024:.0f} MB)")
     print(f"  bias error / sigma: {np.array2string(zb, precision=2)}; sigma {np.array2string(sb, precision=2)} rad/s")
     print(f"  M error / sigma: max |z| {np.abs(zM).max():.2f}, RMS {np.sqrt(np.mean(zM**2)):.2f}")

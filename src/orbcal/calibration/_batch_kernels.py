@@ -111,24 +111,25 @@ def _substep(w0, w1, wj, h, Minv, GG, arw2, Att, Atp, Aq, phi, C, A, T3, T12):
 @jit
 def _predict(P, x, n, Att, Atp, Aq, dT, rrw2, Minv, W):
     """``x ← Φ x``, ``P ← Φ P Φᵀ + Q`` with the accumulated ``Att, Atp, Aq`` and the
-    random-walk terms (first order in the rotation over the interval) when ``n == 18``."""
-    # x (the θ rows only; W's first row is scratch here)
+    random-walk terms (first order in the rotation over the interval) when ``n == 18``.
+
+    Only the rows and columns of δθ (and δs) change: with ``T = Φ_θ P`` (3 x n, in ``W``'s
+    first rows), ``P'_θp = T_p``, ``P'_θθ = T Φ_θᵀ``, ``P'_pp = P_pp``.
+    """
+    # x
     for r in range(3):
         acc = 0.0
         for k in range(3):
             acc += Att[r, k] * x[k]
         for m in range(12):
             acc += Atp[r, m] * x[3 + m]
-        W[0, r] = acc
+        W[6, r] = acc
     for r in range(3):
-        x[r] = W[0, r]
+        x[r] = W[6, r]
     if n == 18:
         for r in range(3):
             x[15 + r] += dT * x[3 + r]
-    # W = Φ P (rows θ and s change)
-    for r in range(n):
-        for c in range(n):
-            W[r, c] = P[r, c]
+    # T = Φ_θ P (rows 0..2 of W); for n == 18, Ts = Φ_s P (rows 3..5 of W)
     for r in range(3):
         for c in range(n):
             acc = 0.0
@@ -140,26 +141,37 @@ def _predict(P, x, n, Att, Atp, Aq, dT, rrw2, Minv, W):
     if n == 18:
         for r in range(3):
             for c in range(n):
-                W[15 + r, c] = P[15 + r, c] + dT * P[3 + r, c]
-    # P = W Φᵀ (columns θ and s change)
-    for r in range(n):
-        for c in range(n):
-            P[r, c] = W[r, c]
-    for r in range(n):
+                W[3 + r, c] = P[15 + r, c] + dT * P[3 + r, c]
+    # θθ block: T Φ_θᵀ
+    for r in range(3):
         for c in range(3):
             acc = 0.0
             for k in range(3):
                 acc += W[r, k] * Att[c, k]
             for m in range(12):
                 acc += W[r, 3 + m] * Atp[c, m]
-            P[r, c] = acc
-    if n == 18:
-        for r in range(n):
-            for c in range(3):
-                P[r, 15 + c] = W[r, 15 + c] + dT * W[r, 3 + c]
+            W[6 + r, c] = acc
     for r in range(3):
         for c in range(3):
-            P[r, c] += Aq[r, c]
+            P[r, c] = 0.5 * (W[6 + r, c] + W[6 + c, r]) + Aq[r, c]
+        for c in range(3, 15):
+            P[r, c] = W[r, c]
+            P[c, r] = W[r, c]
+    if n == 18:
+        for r in range(3):
+            for c in range(3):
+                # θs: T_s + dT T_b ; ss: Ts_s + dT Ts_b
+                v = W[r, 15 + c] + dT * W[r, 3 + c]
+                P[r, 15 + c] = v
+                P[15 + c, r] = v
+            for c in range(3):
+                W[6 + r, c] = W[3 + r, 15 + c] + dT * W[3 + r, 3 + c]
+            for c in range(3, 15):
+                P[15 + r, c] = W[3 + r, c]
+                P[c, 15 + r] = W[3 + r, c]
+        for r in range(3):
+            for c in range(3):
+                P[15 + r, 15 + c] = 0.5 * (W[6 + r, c] + W[6 + c, r])
     if n == 18 and rrw2 > 0.0:
         q1 = rrw2 * dT
         q2 = rrw2 * dT * dT / 2.0
@@ -179,11 +191,6 @@ def _predict(P, x, n, Att, Atp, Aq, dT, rrw2, Minv, W):
                 for k in range(3):
                     gg += Minv[r, k] * Minv[c, k]
                 P[r, c] += gg * q3
-    for r in range(n):
-        for c in range(r + 1, n):
-            v = 0.5 * (P[r, c] + P[c, r])
-            P[r, c] = v
-            P[c, r] = v
 
 
 @jit
@@ -343,7 +350,7 @@ def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, use, j0, Minv, arw, rrw, R, gat
     A = np.zeros((3, 3))
     T3 = np.zeros((3, 3))
     T12 = np.zeros((3, 12))
-    W = np.zeros((n, n))
+    W = np.zeros((9, n))
     U = np.zeros((n, 3))
     K = np.zeros((n, 3))
     z = np.zeros(3)

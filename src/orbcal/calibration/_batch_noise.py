@@ -70,14 +70,11 @@ def _chain(q_pred, q_post, idx, out):
             out[m, k] /= nrm
 
 
-def _lag_differences(t_s, q_meas, q_pred, q_post, status, lag, max_pairs=200_000):
-    """Second differences of the compensated residual over ``lag`` processed samples:
-    ``X = r(m+L, m+2L) − r(m, m+L)`` (K, 3) and the lag time ``τ`` (K,)."""
-    idx = np.flatnonzero(status >= 1)
+def _lag_differences(t_s, q_meas, idx, Pi, status, lag, max_pairs=20_000):
+    """Second differences of the compensated residual over ``lag`` processed samples
+    ``idx`` (gyro chain ``Pi``): ``X = r(m+L, m+2L) − r(m, m+L)`` (K, 3), lag time ``τ`` (K,)."""
     if idx.size <= 2 * lag:
         return None
-    Pi = np.empty((idx.size, 4))
-    _chain(q_pred, q_post, idx, Pi)
     good = status[idx] != 2
     m = np.flatnonzero(good[: -2 * lag] & good[lag:-lag] & good[2 * lag:])
     if m.size > max_pairs:
@@ -128,10 +125,12 @@ def rrw_from_residuals(t_s, q_meas, q_pred, q_post, status, star_sigma, arw, spa
     if idx.size < 100 or span <= 0:
         return 0.0, 0.0, np.inf
     dts = float(np.median(np.diff(t_s[idx])))
+    Pi = np.empty((idx.size, 4))
+    _chain(q_pred, q_post, idx, Pi)
     xs, ys, ws = [], [], []
     lag = 1
     while 2 * lag * dts <= span / 3.0:
-        res = _lag_differences(t_s, q_meas, q_pred, q_post, status, lag)
+        res = _lag_differences(t_s, q_meas, idx, Pi, status, lag)
         this_lag, lag = lag, 2 * lag
         if res is None:
             continue

@@ -52,6 +52,22 @@ def _window_mean(t_g, cum, t_m, window, out):
             out[i, k] = (cb - ca) / width if width > 0.0 else 0.0
 
 
+@jit
+def _cumulative(t_g, f, per_interval, cum):
+    """``cum[i] = ∫_{t_0}^{t_i} f dt``: ``f`` constant per interval, or samples (trapezoidal)."""
+    for k in range(3):
+        cum[0, k] = 0.0
+    for i in range(1, t_g.shape[0]):
+        h = t_g[i] - t_g[i - 1]
+        for k in range(3):
+            v = f[i - 1, k] if per_interval else 0.5 * (f[i - 1, k] + f[i, k])
+            cum[i, k] = cum[i - 1, k] + v * h
+
+
+def _midpoints(t_g, per_interval):
+    return 0.5 * (t_g[1:] + t_g[:-1]) if per_interval else t_g
+
+
 def moving_average(t_g, f, window, *, per_interval=True):
     """Centred time average over ``window`` (s); returns it and the cumulative integral.
 
@@ -59,14 +75,9 @@ def moving_average(t_g, f, window, *, per_interval=True):
     the result is at the interval midpoints; else ``f`` (Ng, 3) are samples at ``t_g``
     (trapezoidal) and the result is at ``t_g``.
     """
-    h = np.diff(t_g)[:, None]
-    cum = np.zeros((t_g.size, 3))
-    if per_interval:
-        np.cumsum(f * h, axis=0, out=cum[1:])
-        t_m = 0.5 * (t_g[1:] + t_g[:-1])
-    else:
-        np.cumsum(0.5 * (f[1:] + f[:-1]) * h, axis=0, out=cum[1:])
-        t_m = t_g
+    cum = np.empty((t_g.size, 3))
+    _cumulative(t_g, np.ascontiguousarray(f, dtype=float), per_interval, cum)
+    t_m = _midpoints(t_g, per_interval)
     out = np.empty((t_m.size, 3))
     _window_mean(t_g, cum, t_m, float(window), out)
     return out, cum
@@ -83,11 +94,19 @@ def _window_noise(t_g, cum, detect):
 
 
 def shrink_insignificant(t_g, f, *, window=WINDOW_S, detect=DETECT_S, k=SHRINK_K, per_interval=True):
-    """``f`` averaged over ``window`` and shrunk where insignificant (see the module doc)."""
+    """``f`` averaged over ``window`` and shrunk where insignificant (see the module doc);
+    returns it and the noise σ_r (3,) of the ``detect``-second mean."""
     w, cum = moving_average(t_g, f, window, per_interval=per_interval)
-    w_det, _ = moving_average(t_g, f, detect, per_interval=per_interval)
+    w_det = np.empty_like(w)
+    _window_mean(t_g, cum, _midpoints(t_g, per_interval), float(detect), w_det)
     sig = _window_noise(t_g, cum, detect)
-    thr2 = (k * sig) ** 2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.where(w_det * w_det > thr2, 1.0 - thr2 / (w_det * w_det), 0.0)
-    return np.ascontiguousarray(w * s), sig
+    _shrink(w, w_det, (k * sig) ** 2)
+    return w, sig
+
+
+@jit
+def _shrink(w, w_det, thr2):
+    for i in range(w.shape[0]):
+        for c in range(3):
+            d2 = w_det[i, c] * w_det[i, c]
+            w[i, c] *= (1.0 - thr2[c] / d2) if d2 > thr2[c] else 0.0

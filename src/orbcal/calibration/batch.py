@@ -26,6 +26,7 @@ and counted. See ``docs/batch.md``.
 
 import numpy as np
 
+from orbcal._jit import jit
 from orbcal.attitude.quaternion import qconj, qmul, quat_log
 from orbcal.calibration import _batch_kernels as _k
 from orbcal.calibration import _batch_noise as _n
@@ -69,22 +70,33 @@ def _corrected(data, kind, b, Minv):
     return w, w
 
 
+@jit
+def _filtered_rate(t_g, w_mid, t_s, idx, resets, init, out):
+    """``out = w_mid + δθ⁺_j / Δt_j`` over each gyro interval (by its midpoint) inside the
+    star interval ``(t_s[idx[j−1]], t_s[idx[j]]]`` (no correction where the attitude restarted)."""
+    j = 1
+    m = idx.shape[0]
+    for i in range(w_mid.shape[0]):
+        tm = 0.5 * (t_g[i] + t_g[i + 1])
+        while j < m and t_s[idx[j]] < tm:
+            j += 1
+        for k in range(3):
+            out[i, k] = w_mid[i, k]
+        if 0 < j < m and tm > t_s[idx[0]] and not init[idx[j]]:
+            dt = t_s[idx[j]] - t_s[idx[j - 1]]
+            for k in range(3):
+                out[i, k] += resets[idx[j], k] / dt
+
+
 def _jacobian_rates(t_g, w_mid, t_s, prev):
     """The rate for the ``δM`` Jacobian: the previous pass's filtered rate, averaged and
     shrunk to zero where insignificant (``_batch_rates``)."""
     f = w_mid
     if prev is not None:
         w_mid_prev, resets, status = prev
-        idx = np.flatnonzero(status >= 1)
-        corr = np.zeros((idx.size, 3))
-        if idx.size > 1:
-            dt = np.diff(t_s[idx])
-            corr[1:] = resets[idx[1:]] / dt[:, None]
-            corr[1:][status[idx[1:]] == _k.STATUS_INIT] = 0.0
-        k = np.searchsorted(t_s[idx], 0.5 * (t_g[1:] + t_g[:-1]))
-        inside = (k > 0) & (k < idx.size)
-        f = w_mid_prev.copy()
-        f[inside] += corr[k[inside]]
+        f = np.empty_like(w_mid_prev)
+        _filtered_rate(t_g, w_mid_prev, t_s, np.flatnonzero(status >= 1), resets,
+                       status == _k.STATUS_INIT, f)
     w_j, _ = _r.shrink_insignificant(t_g, f)
     return w_j
 
@@ -144,7 +156,7 @@ class BatchCalibrator:
     """
 
     def __init__(self, *, prior_sigma_b=PRIOR_SIGMA_B, prior_sigma_M=PRIOR_SIGMA_M, gate_nis=GATE_NIS,
-                 max_iterations=12, tol_sigma=1e-3):
+                 max_iterations=12, tol_sigma=1e-2):
         self.prior_sigma_b = prior_sigma_b
         self.prior_sigma_M = prior_sigma_M
         self.gate_nis = gate_nis
