@@ -107,10 +107,11 @@ def test_a_plan_without_the_boresight_turn_is_flagged(tmp_path):
 def test_optimise_writes_the_plan_that_meets_the_requirement(tmp_path):
     out = tmp_path / "opt.toml"
     res = _plan("--optimise", "--require-bias", "0.3", "--require-scale", "70", "--require-mis", "15",
-                "--out", str(out))
+                "--min-hold-s", "100", "--out", str(out))
     assert res.exit_code == 0, res.output
     assert "shortest plan meeting the requirement" in res.output
     info = tomllib.loads(out.read_text())["calibration_plan"]
+    assert info["hold_s"] >= 100.0
     assert info["requirement"] == {"bias_deg_h": 0.3, "scale_factor_ppm": 70.0, "misalignment_arcsec": 15.0}
     assert max(info["predicted_sigma"]["scale_factor_ppm"]) <= 70.0
 

@@ -3,6 +3,7 @@ or search for the shortest plan that meets a requirement (``docs/planning.md``).
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
@@ -131,6 +132,8 @@ def plan_command(
     require_bias: Annotated[float | None, typer.Option(help="required bias 1σ (°/h)")] = None,
     require_scale: Annotated[float | None, typer.Option(help="required scale-factor 1σ (ppm)")] = None,
     require_mis: Annotated[float | None, typer.Option(help="required misalignment 1σ (arcsec)")] = None,
+    min_hold_s: Annotated[float, typer.Option(
+        help="--optimise: shortest hold after a turn it may choose (s; 120 s suits the paper's methods)")] = 30.0,
     json_out: Annotated[Path | None, typer.Option("--json", help="also write the numbers as JSON")] = None,
 ):
     """Write the calibration manoeuvre plan (a scenario fragment, or --full a scenario) and print
@@ -139,11 +142,13 @@ def plan_command(
     from orbcal.planning import PlanSettings, calibration_sequence
     from orbcal.planning.evaluate import evaluate_plan
     from orbcal.planning.io import plan_document, plan_info, read_plan_file, write_plan
-    from orbcal.planning.optimise import Requirement, optimise_plan
+    from orbcal.planning.optimise import Requirement, SearchGrid, optimise_plan
     from orbcal.scenario import build_params, load_scenario, manoeuvre_list
 
     if evaluate is not None and optimise:
         raise OrbcalInputError("--evaluate and --optimise: give one of them")
+    if not min_hold_s >= 0:
+        raise OrbcalInputError(f"--min-hold-s: expected >= 0 s, got {min_hold_s}")
     if not optimise and any(v is not None for v in (require_bias, require_scale, require_mis)):
         raise OrbcalInputError("--require-*: only with --optimise")
 
@@ -175,7 +180,9 @@ def plan_command(
             bias_rad_s=require_bias * DEG_PER_H if require_bias is not None else None,
             scale=require_scale * PPM if require_scale is not None else None,
             misalignment_rad=require_mis * ARCSEC if require_mis is not None else None)
-        res = optimise_plan(params, req, base=settings, outages=outages)
+        grid = SearchGrid()
+        holds = tuple(sorted({h for h in grid.holds_s if h >= min_hold_s} | {float(min_hold_s)}))
+        res = optimise_plan(params, req, base=settings, grid=replace(grid, holds_s=holds), outages=outages)
         plan, ev = res.plan, res.evaluation
         st = plan.settings
         console.print(f"searched {res.evaluated} of {res.candidates} grid plans in {res.elapsed_s:.1f} s; "
