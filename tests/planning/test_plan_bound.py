@@ -35,6 +35,22 @@ def test_the_default_plan_meets_the_worked_bound(worked):
     assert ev["not_determined"] == [] and ev["undetermined_columns"] == []
 
 
+def test_the_default_paper_plan_is_in_the_ballpark_of_the_worked_bound():
+    """The generated default plan with the paper's own sensors (40″ about the boresight, bias
+    instability as RRW, 2.7 °/s): within a factor 2 of the worked bound, and within 25 % of it
+    once scaled by the ARW law σ ∝ 1/√ω for δK and δΨ."""
+    p = build_params(load_scenario("paper"))
+    plan = calibration_sequence(p)
+    ev = evaluate_plan(plan.manoeuvres, p)
+    rate = plan.rates[0] / DEG
+    off = ~np.eye(3, dtype=bool)
+    for got, ref in ((ev["sigma_bias_deg_h"], 0.18), (ev["sigma_scale_ppm"], 93.0),
+                     (ev["sigma_misalignment_arcsec"][off], 19.0)):
+        assert np.all((got / ref > 0.5) & (got / ref < 2.0))
+    assert np.all(np.abs(ev["sigma_scale_ppm"] / (93.0 / np.sqrt(rate)) - 1) < 0.25)
+    assert np.all(np.abs(ev["sigma_misalignment_arcsec"][off] / (19.0 / np.sqrt(rate)) - 1) < 0.25)
+
+
 def test_three_degrees_per_second_meets_the_worked_bound():
     """At 3 °/s: 54 ppm, 11″ (references.md)."""
     _, p = worked_bound_sensors(max_rate_deg_s=5.0)

@@ -19,7 +19,7 @@ Rates and accelerations are the largest the wheels and sensors allow
 """
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -34,7 +34,7 @@ __all__ = ["PlanSettings", "Plan", "calibration_sequence", "default_initial_hold
            "scenario_with_plan", "DEFAULT_HOLD_S"]
 
 DEFAULT_HOLD_S = 120.0  # 4 T_s: the observer's 2 T_s transient after a turn, then a steady stretch
-AXIS_NAMES = ("a1", "a2", "boresight")
+AXIS_ROLES = ("⊥ boresight", "⊥ boresight", "boresight")
 
 
 def default_initial_hold_s(settling_time_s=DEFAULT_SETTLING_S):
@@ -88,7 +88,6 @@ class Plan:
     boresight_B: np.ndarray
     duration_s: float
     settings: PlanSettings
-    info: dict = field(default_factory=dict)
 
 
 def _round_down(x, step):
@@ -141,13 +140,13 @@ def calibration_sequence(params, settings: PlanSettings | None = None) -> Plan:
     man = [{"type": "hold", "duration_s": h0, "label": "initial hold: the zero-drift observer settles"}]
     for r in range(int(s.repeat)):
         for k, (lim, w, acc) in enumerate(zip(limits, rates, accels, strict=True)):
-            name = AXIS_NAMES[k]
+            role = AXIS_ROLES[k]
             for sign in (1.0, -1.0):
                 man.append({
                     "type": "rotate", "axis_B": [float(x) for x in lim.axis_B], "angle_deg": 360.0 * sign,
                     "rate_deg_s": round(w / DEG, 6), "accel_deg_s2": round(acc / DEG, 6),
                     "hold_after_s": float(s.hold_s),
-                    "label": f"{'+' if sign > 0 else '-'}360 about {name} {_axis_label(lim.axis_B)}"
+                    "label": f"{'+' if sign > 0 else '-'}360 about {_axis_label(lim.axis_B)} ({role})"
                              + (f" (pass {r + 1})" if s.repeat > 1 else ""),
                 })
     segs = plan_segments(man)
