@@ -1,6 +1,11 @@
 """Batch calibration of a 24-hour dataset: wall time, peak memory, accuracy. Not a test.
 
     .venv/bin/python bench/bench_batch.py [HOURS] [--rrw] [--nospec]
+    .venv/bin/python bench/bench_batch.py --monte-carlo [N]
+
+``--monte-carlo``: N seeds (default 50) of the 1.5-hour paper-like sequence: the normalised
+estimation error squared of the 12 parameters against its 95 % chi-square interval, the
+spread of the errors against the bound, and the paper's methods against the batch.
 
 A 10 Hz gyro (MEMS, ARW 0.15 °/√h) and a 5 Hz star tracker (6″/6″/45″), the calibration
 sequence (a hold, ±360° about each body axis at 1 °/s with holds) repeated until the end;
@@ -49,7 +54,59 @@ def make_dataset(hours, rrw, state_spec, seed=0):
                              state_spec=state_spec)
 
 
+def monte_carlo(n_seeds):
+    from scipy.stats import chi2
+
+    try:
+        from orbcal.calibration.paper.pipeline import calibrate_paper
+    except ImportError:  # pragma: no cover
+        calibrate_paper = None
+    ms = [Manoeuvre("hold", duration=600.0)]
+    for axis in ((1, 0, 0), (0, 1, 0), (0, 0, 1)):
+        ms += [Manoeuvre("rotate", axis_B=axis, angle=2 * np.pi, rate_max=DEG, accel=0.1 * DEG, duration=300.0),
+               Manoeuvre("rotate", axis_B=axis, angle=-2 * np.pi, rate_max=DEG, accel=0.1 * DEG, duration=300.0)]
+    E = np.array([[0.005, 2.5e-3, -3e-3], [-2.5e-3, 0.002, -2e-3], [3e-3, 2e-3, 0.004]])  # the paper's
+    seeds = np.random.SeedSequence(2024).spawn(n_seeds)
+    nees, err_b, err_p, bound = [], [], [], None
+    t0 = time.perf_counter()
+    for ss in seeds:
+        ds = kinematic_dataset(ms, rng=np.random.default_rng(ss), b_G=(1e-4, 2e-4, -1.5e-4), M=np.eye(3) + E,
+                               arw=0.15 * DEG_PER_SQRT_H, star_sigma=np.array([5.0, 5.0, 40.0]) * ARCSEC)
+        T = ds.truth
+        res = calibrate_batch(ds)
+        e = np.concatenate([res.bias_G - T.gyro_bias, (res.M - T.gyro_matrix).ravel()])
+        nees.append(e @ np.linalg.solve(res.covariance, e))
+        err_b.append(e)
+        if bound is None:
+            cb, cM, _ = crlb_for_dataset(ds, T)
+            bound = np.concatenate([cb, cM.ravel()])
+        if calibrate_paper is not None:
+            try:
+                pr = calibrate_paper(ds)["paper"]
+            except Exception as exc:  # the paper's pipeline is someone else's work in progress
+                print(f"  (the paper's methods failed: {type(exc).__name__}: {exc}; compared no further)")
+                calibrate_paper, err_p = None, []
+            else:
+                err_p.append(np.concatenate([pr.bias_G - T.gyro_bias, (pr.M - T.gyro_matrix).ravel()]))
+    wall = time.perf_counter() - t0
+    nees = np.array(nees)
+    lo, hi = chi2.ppf([0.025, 0.975], 12 * n_seeds)
+    spread = np.sqrt(np.mean(np.array(err_b) ** 2, axis=0))
+    print(f"Monte Carlo, {n_seeds} seeds of {ds.span_s:.0f} s ({wall:.1f} s in all)")
+    print(f"  NEES summed {nees.sum():.1f} (95 % chi-square interval {lo:.1f}..{hi:.1f}); mean {nees.mean():.2f} (12)")
+    print(f"  RMS error / bound: b {np.array2string(spread[:3] / bound[:3], precision=3)}, "
+          f"M [{(spread[3:] / bound[3:]).min():.3f}, {(spread[3:] / bound[3:]).max():.3f}]")
+    if err_p:
+        ratio = np.sqrt(np.mean(np.array(err_p) ** 2, axis=0)) / spread
+        print(f"  paper's RMS error / batch's: b {np.array2string(ratio[:3], precision=2)}, "
+              f"M {np.array2string(ratio[3:].reshape(3, 3), precision=2)}")
+
+
 def main():
+    if "--monte-carlo" in sys.argv:
+        rest = [a for a in sys.argv[1:] if not a.startswith("--")]
+        monte_carlo(int(rest[0]) if rest else 50)
+        return
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
     hours = float(args[0]) if args else 24.0
     rrw = 1e-8 if "--rrw" in sys.argv else 0.0

@@ -169,6 +169,15 @@ def test_gaps_and_irregular_sampling():
     assert np.all((ratio > 1 / 1.2) & (ratio < 1.2))
 
 
+def test_stated_star_latency_is_applied():
+    ds = dataset(42)
+    late = dataclasses.replace(ds, star=StarStream(t=ds.star.t + 0.05, q_IS=ds.star.q_IS), star_latency_s=0.05)
+    res = calibrate_batch(late)
+    ref = calibrate_batch(ds)  # the same samples with their true time tags
+    np.testing.assert_allclose(res.bias_G, ref.bias_G, rtol=0, atol=1e-6 * ref.bias_sigma.min())
+    np.testing.assert_allclose(res.M, ref.M, rtol=0, atol=1e-6 * ref.M_sigma.min())
+
+
 def test_tilted_mountings():
     q_BG = quat_exp(np.array([0.3, -0.2, 0.5]))
     q_BS = quat_exp(np.array([np.pi / 4, 0.1, -0.3]))
