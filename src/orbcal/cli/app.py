@@ -6,6 +6,7 @@ from orbcal import __version__
 from orbcal.cli.calibrate import calibrate_command
 from orbcal.cli.demo import demo_command
 from orbcal.cli.filter import filter_command
+from orbcal.cli.plan import plan_command
 from orbcal.cli.simulate import simulate_command
 
 __all__ = ["app", "main"]
@@ -35,6 +36,7 @@ app.command("demo")(demo_command)
 app.command("simulate")(simulate_command)
 app.command("calibrate")(calibrate_command)
 app.command("filter")(filter_command)
+app.command("plan")(plan_command)
 
 
 def main():
