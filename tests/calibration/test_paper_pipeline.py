@@ -53,8 +53,11 @@ def test_combined_result_and_its_diagnostics():
     d = r.diagnostics
     h = d["bias_history"]
     assert h["b_hat"].shape == (len(h["t"]), 3)
-    t0, t1 = d["steady_window"]
-    assert t0 < t1 and len(d["steady_windows"]) == 7
+    # the final observer pass runs on the calibrated gyro over the whole record (background
+    # mode); the first, on the raw gyro, over the seven holds
+    assert d["steady_mode"] == "compensated"
+    assert d["steady_window"] == pytest.approx((60.0, ds.gyro.t[-1]))
+    assert len(d["steady_windows_raw"]) == 7 and d["bias_history_raw"]["b_hat"].shape[1] == 3
     assert len(d["turns"]) == 6
     assert {"gyro_axis", "t_start", "estimate", "sigma"} <= set(d["turns"][0])
     assert d["rejected_star_samples"] == 0
@@ -132,3 +135,27 @@ def test_basilisk_dataset_within_three_sigma():
         assert np.all(np.abs(e) < 3.0 * s), (e, s)
     # several times the Cramér-Rao bound at most (6.7e-7 rad/s; 1.3e-4 to 1.7e-4 for M)
     assert np.all(sb < 3 * 6.7e-7) and np.all(sk < 3 * 1.7e-4) and np.all(sp < 3 * 1.7e-4)
+
+
+@pytest.fixture(scope="module")
+def paper_params():
+    from orbcal.scenario.builder import build_params
+    from orbcal.scenario.loader import load_scenario
+
+    return build_params(load_scenario("paper"))
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4])
+def test_closed_loop_paper_scenario_meets_the_targets(seed, paper_params, tmp_path):
+    """The built-in ``paper`` scenario (closed loop, flexible modes, bias instability, star
+    tracker exclusions), written and read back as a user would bring it."""
+    from orbcal.sim.output import write_simulation
+    from orbcal.sim.simulator import simulate
+    from orbcal.telemetry.reader import read_dataset
+
+    write_simulation(simulate(paper_params, seed=seed), tmp_path / "ds", fmt="parquet")
+    ds = read_dataset(tmp_path / "ds")
+    r = calibrate_paper(ds)["paper"]
+    tr = ds.truth
+    _check_targets(r, b=tr.gyro_bias, dK=tr.scale_factor_error, dPsi=tr.misalignment)
+    assert r.diagnostics["bias_process"]["kind"] == "gm"

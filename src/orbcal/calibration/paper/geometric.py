@@ -27,6 +27,7 @@ the cross-covariance. A column of ``R`` without rotation about that axis is not 
 import numpy as np
 
 from orbcal.calibration.paper._result import LARGE_B_VAR, LARGE_E_VAR, OFF_DIAGONAL, build_result
+from orbcal.calibration.paper.bias_process import functional_cov
 from orbcal.calibration.paper.prepare import prepare
 from orbcal.calibration.paper.propagate import compensate, propagate_at
 from orbcal.estimation.rls import rls
@@ -122,31 +123,33 @@ def misalignment_geometric(ds, bias_G, dK, *, cov_bias=None, window_s=10.0, min_
     # independent of the noise levels)
     undetermined = np.diag(P) > 0.01 * p0
     P = P * max(1.0, chi2_dof)
-    # leak of the bias error: z ∋ −ε_b  ->  vec R̂ ∋ J ε_b
-    # (the compensated gyro carries (I + E_c)⁻¹ (−ε_b))
-    J = -P @ np.einsum("kji,kjl->il", H, Rinv) / max(1.0, chi2_dof) / (1.0 + E_c)
-    P_tot = P + J @ P_b @ J.T
     scale = np.repeat(1.0 + E_c, 3)  # E_ij = R_ij (1 + E_c,ii) off the diagonal
     E = (scale * r_vec).reshape(3, 3)
     E[np.diag_indices(3)] = E_c + np.diag(r_vec.reshape(3, 3)) * (1.0 + E_c)
-    cov_E = scale[:, None] * P_tot * scale[None, :]
-    cov_E_b = scale[:, None] * (J @ P_b)
-    cov_E[undetermined, :] = np.nan
-    cov_E[:, undetermined] = np.nan
-    cov_E[undetermined, undetermined] = np.nan
-    cov_E_b[undetermined] = 0.0
+    # the drift in the rate windows: the compensated gyro carries (I + E_c)⁻¹ (β(t) − ε_b), so
+    # vec R̂ ∋ Σ_k G_k β(t_k) + J ε_b with G_k = P Hᵀ R⁻¹ (I + E_c)⁻¹ and J = −Σ_k G_k
+    G = np.einsum("ij,kjl->kil", P / max(1.0, chi2_dof), np.einsum("kji,kjl->kil", H, Rinv)) / (1.0 + E_c)
+    J = -G.sum(axis=0)
+    W_geo = prep.bias_grid.points(t, scale[None, :, None] * G)  # on vec E
+    cov_beta = functional_cov(W_geo, prep.bias_process, prep.bias_grid)
+    cov_own = scale[:, None] * P * scale[None, :]
     jac_E_b = scale[:, None] * J
-    jac_E_b[undetermined] = 0.0
+    cov_E = cov_own + jac_E_b @ P_b @ jac_E_b.T + cov_beta
+    cov_E_b = jac_E_b @ P_b
+    for m in (cov_E, cov_own):
+        m[undetermined, :] = 0.0
+        m[:, undetermined] = 0.0
+        m[undetermined, undetermined] = LARGE_E_VAR
+    for m in (cov_E_b, jac_E_b, W_geo):
+        m[undetermined] = 0.0
     cols = sorted({int(i) % 3 for i in np.flatnonzero(undetermined & np.isin(np.arange(9), OFF_DIAGONAL))})
     for j in cols:
         warnings.append(f"geometric: no rotation about gyro axis {'xyz'[j]}: column {j} of δΨ not determined")
-    cov_E_out = np.nan_to_num(cov_E, nan=0.0)
-    cov_E_out[undetermined, undetermined] = LARGE_E_VAR
+    E.reshape(-1)[undetermined] = 0.0
     hist_E = (sol.x_history * scale).reshape(-1, 3, 3)
-    diag.update({"rls_history": {"t": t, "E": hist_E}, "chi2_dof": chi2_dof, "cov_E": cov_E_out,
-                 "cov_E_b": cov_E_b, "jac_E_b": jac_E_b,
-                 "undetermined": undetermined,
-                 "window_s": window_s, "min_rate": min_rate})
+    diag.update({"rls_history": {"t": t, "E": hist_E}, "chi2_dof": chi2_dof, "cov_E": cov_E,
+                 "cov_E_own": cov_own, "bias_weights": W_geo, "cov_E_b": cov_E_b, "jac_E_b": jac_E_b,
+                 "undetermined": undetermined, "window_s": window_s, "min_rate": min_rate})
     warnings.append("geometric: the bias is the input, reported with a large σ")
     return build_result("geometric", C_GS, b_G=b_G, cov_b=np.eye(3) * LARGE_B_VAR, E=E, cov_E=cov_E,
                         warnings=warnings, diagnostics=diag)

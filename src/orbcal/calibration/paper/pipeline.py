@@ -7,6 +7,12 @@
 4. A second pass of 2-3 with the first pass's ``δK`` and ``δΨ`` compensated, which removes
    the second-order coupling of a large misalignment into the turns (``½|E_⊥u|²`` per
    turn, 8e-6 for the paper's values) and of the scale factor into oblique turns.
+5. The observer once more, on the gyro with that calibration removed: its estimate is then
+   the drift in motion too (the paper's background mode), so it averages over the whole
+   record instead of the rest only (short holds leave little rest after the settling), and
+   over the same span as the dataset's mean bias. 2-3 are repeated with this drift. An
+   error ``ΔE`` of the calibration enters the drift as ``−ΔE ω̄`` (``ω̄`` the mean rate,
+   zero for ± turns) and is in its covariance. Skipped when part of ``E`` is undetermined.
 
 The combined result ``"paper"`` takes ``b`` from the observer, ``δK`` from the scale-factor
 method and ``δΨ`` from the geometric method. Its covariance keeps each method's own
@@ -19,6 +25,7 @@ import numpy as np
 
 from orbcal.calibration.paper._result import DIAGONAL, LARGE_E_VAR, OFF_DIAGONAL, build_result
 from orbcal.calibration.paper.accumulated import zero_drift_accumulated
+from orbcal.calibration.paper.bias_process import functional_cov
 from orbcal.calibration.paper.geometric import misalignment_geometric
 from orbcal.calibration.paper.prepare import DEFAULT_DAMPING, DEFAULT_SETTLING_S, prepare
 from orbcal.calibration.paper.scale_factor import scale_factor_manoeuvres
@@ -38,8 +45,51 @@ def _method_warnings(*results):
     return out
 
 
+def _assemble(obs, sf, geo, prep):
+    """The combined ``b``, ``E`` (δK from the turns, δΨ from the geometric method) and their
+    12x12 covariance over ``[b, vec E]``.
+
+    White part: each method's own noise, and the observer's bias error carried through the
+    methods' bias Jacobians (``J_K``, ``J_Ψ``). Variation of the bias: one joint functional
+    covariance of all three methods' weights (:mod:`~orbcal.calibration.paper.bias_process`),
+    including the observer's through the Jacobians.
+    """
+    d_o, d_s, d_g = obs.diagnostics, sf.diagnostics, geo.diagnostics
+    b = obs.bias_G
+    P_b = d_o.get("cov_b_white", obs.covariance[:3, :3])
+    E = geo.E.copy()
+    E[np.diag_indices(3)] = -sf.scale_factor_error
+    J_K = -d_s.get("jac_dK_b", np.zeros((3, 3)))  # E_jj = −δK_j
+    J_P = d_g.get("jac_E_b", np.zeros((9, 3)))[OFF_DIAGONAL]
+    J = np.zeros((9, 3))
+    J[DIAGONAL], J[OFF_DIAGONAL] = J_K, J_P
+    own = np.zeros((9, 9))
+    own[np.ix_(DIAGONAL, DIAGONAL)] = d_s.get("cov_dK_own", np.eye(3) * LARGE_E_VAR)
+    cov_geo = d_g.get("cov_E_own", np.eye(9) * LARGE_E_VAR)
+    own[np.ix_(OFF_DIAGONAL, OFF_DIAGONAL)] = cov_geo[np.ix_(OFF_DIAGONAL, OFF_DIAGONAL)]
+    cov = np.zeros((12, 12))
+    cov[:3, :3] = P_b
+    cov[3:, 3:] = own + J @ P_b @ J.T
+    cov[:3, 3:] = P_b @ J.T
+    cov[3:, :3] = J @ P_b
+    grid, proc = prep.bias_grid, prep.bias_process
+    if proc.active and "bias_weights" in d_o:
+        W_b = d_o["bias_weights"]  # (3, 3, N)
+        W = np.zeros((12,) + W_b.shape[1:])
+        W[:3] = W_b
+        W_E = np.einsum("pa,aim->pim", J, W_b)  # through the Jacobians
+        if "bias_weights" in d_s:
+            W_E[DIAGONAL] -= d_s["bias_weights"]
+        if "bias_weights" in d_g:
+            W_E[OFF_DIAGONAL] += d_g["bias_weights"][OFF_DIAGONAL]
+        W[3:] = W_E
+        cov = cov + functional_cov(W, proc, grid)
+    return b, E, cov
+
+
 def calibrate_paper(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAULT_DAMPING, passes=2,
-                    geometric_window_s=10.0, min_turn_angle=30.0 * DEG, prep=None):
+                    background=True, geometric_window_s=10.0, min_turn_angle=30.0 * DEG, prep=None):
+
     """Run the paper's methods on a dataset (module docstring).
 
     Parameters
@@ -49,6 +99,8 @@ def calibrate_paper(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAULT_D
         Observer design (eq. 6).
     passes : int
         Passes of scale factor + geometric (1 = the paper's single pass).
+    background : bool
+        Then run the observer on the calibrated gyro over the whole record (step 5).
     geometric_window_s : float
         Rate window of the geometric method (s).
     min_turn_angle : float
@@ -68,37 +120,40 @@ def calibrate_paper(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAULT_D
     """
     if prep is None:
         prep = prepare(ds, settling_time_s=settling_time_s, damping=damping)
-    obs = zero_drift_observer(ds, settling_time_s=settling_time_s, damping=damping, prep=prep)
+    obs_kw = dict(settling_time_s=settling_time_s, damping=damping, prep=prep)
+    obs_rest = obs = zero_drift_observer(ds, **obs_kw)
     acc = zero_drift_accumulated(ds, prep=prep)
     b, P_b = obs.bias_G, obs.covariance[:3, :3]
     dK, dPsi = None, None
-    for _ in range(max(1, int(passes))):
+
+    def scale_and_geometric(b, P_b, dK, dPsi):
         sf = scale_factor_manoeuvres(ds, b, cov_bias=P_b, misalignment=dPsi, dK_prior=dK,
                                      min_angle=min_turn_angle, prep=prep)
-        dK = sf.scale_factor_error
-        geo = misalignment_geometric(ds, b, dK, cov_bias=P_b, window_s=geometric_window_s, prep=prep)
-        dPsi = geo.misalignment
+        geo = misalignment_geometric(ds, b, sf.scale_factor_error, cov_bias=P_b, window_s=geometric_window_s,
+                                     prep=prep)
+        return sf, geo
 
-    E = geo.E.copy()
-    E[np.diag_indices(3)] = -dK
-    cov_geo = geo.diagnostics["cov_E"] if "cov_E" in geo.diagnostics else np.eye(9) * LARGE_E_VAR
-    cov_E = np.zeros((9, 9))
-    cov_E[np.ix_(OFF_DIAGONAL, OFF_DIAGONAL)] = cov_geo[np.ix_(OFF_DIAGONAL, OFF_DIAGONAL)]
-    cov_E[np.ix_(DIAGONAL, DIAGONAL)] = sf.diagnostics["cov_dK"]
-    J_K = -sf.diagnostics.get("jac_dK_b", np.zeros((3, 3)))  # E_jj = −δK_j
-    J_P = geo.diagnostics.get("jac_E_b", np.zeros((9, 3)))[OFF_DIAGONAL]
-    cross = J_P @ P_b @ J_K.T
-    cov_E[np.ix_(OFF_DIAGONAL, DIAGONAL)] = cross
-    cov_E[np.ix_(DIAGONAL, OFF_DIAGONAL)] = cross.T
-    cov_bE = np.zeros((3, 9))
-    cov_bE[:, DIAGONAL] = (J_K @ P_b).T
-    cov_bE[:, OFF_DIAGONAL] = (J_P @ P_b).T
+    for _ in range(max(1, int(passes))):
+        sf, geo = scale_and_geometric(b, P_b, dK, dPsi)
+        dK, dPsi = sf.scale_factor_error, geo.misalignment
+    if background:
+        # the observer again, on the gyro with the calibration removed: the drift over the
+        # whole record (background mode), then the scale factor and misalignment with it
+        _, E, cov = _assemble(obs, sf, geo, prep)
+        obs_bg = zero_drift_observer(ds, E=E, cov_E=cov[3:, 3:], **obs_kw)
+        if obs_bg.diagnostics["steady_mode"] == "compensated":
+            obs = obs_bg
+            b, P_b = obs.bias_G, obs.covariance[:3, :3]
+            sf, geo = scale_and_geometric(b, P_b, dK, dPsi)
+    b, E, cov = _assemble(obs, sf, geo, prep)
 
     d_obs, d_sf, d_geo = obs.diagnostics, sf.diagnostics, geo.diagnostics
     diag = prep.base_diagnostics()
     diag.update({
         "bias_history": d_obs["bias_history"], "steady_window": d_obs["steady_window"],
-        "steady_windows": d_obs["steady_windows"], "turns": d_sf["turns"],
+        "steady_windows": d_obs["steady_windows"], "steady_mode": d_obs["steady_mode"],
+        "bias_history_raw": obs_rest.diagnostics["bias_history"],
+        "steady_windows_raw": obs_rest.diagnostics["steady_windows"], "turns": d_sf["turns"],
         "condition_number": d_sf.get("condition_number"), "rls_history": d_geo.get("rls_history"),
         "passes": int(passes), "accumulated_bias": acc.bias_G, "accumulated_bias_sigma": acc.bias_sigma,
     })
@@ -107,6 +162,6 @@ def calibrate_paper(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAULT_D
     if np.all(np.isfinite(dev)) and np.any(dev > 4):
         warnings.append("the observer and accumulated-error drift estimates differ by more than 4σ "
                         f"(axis {'xyz'[int(np.argmax(dev))]}): unmodelled drift or motion in the holds?")
-    paper = build_result("paper", prep.C_GS, b_G=b, cov_b=P_b, E=E, cov_E=cov_E, cov_bE=cov_bE,
-                         warnings=warnings, diagnostics=diag)
+    paper = build_result("paper", prep.C_GS, b_G=b, cov_b=cov[:3, :3], E=E, cov_E=cov[3:, 3:],
+                         cov_bE=cov[:3, 3:], warnings=warnings, diagnostics=diag)
     return {"paper": paper, "observer": obs, "accumulated": acc, "scale_factor": sf, "geometric": geo}

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from orbcal.calibration.paper.bias_process import BiasGrid, BiasProcess, bias_process_from
 from orbcal.calibration.paper.noise import estimate_gyro_arw, estimate_star_sigma
 from orbcal.calibration.paper.propagate import compensate, gyro_increments, propagate_at, relative_gate_kernel
 from orbcal.calibration.paper.windows import Segments, find_segments
@@ -41,7 +42,8 @@ class Prepared:
     (``C_SG φ_G``); t_s, q_IS : the star samples kept (latency-corrected times);
     rejected : (Ns_in,) bool mask of the rejected input samples; arw : rad/√s;
     star_sigma : (3,) rad per S axis; noise_source : ``"spec"`` or ``"estimated"`` per
-    quantity; observer : the first observer pass; segments : rest/motion.
+    quantity; bias_process, bias_grid : the bias's variation model and the grid of its
+    functionals; observer : the first observer pass; segments : rest/motion.
     """
 
     C_GS: np.ndarray
@@ -56,6 +58,8 @@ class Prepared:
     noise_source: dict
     noise_estimated: dict
     gap_s: float
+    bias_process: BiasProcess = field(default_factory=BiasProcess)
+    bias_grid: BiasGrid | None = None
     observer: ObserverHistory | None = None
     segments: Segments | None = None
     warnings: list = field(default_factory=list)
@@ -83,6 +87,8 @@ class Prepared:
             "rejected_star_samples": self.rejected_star_samples,
             "noise": {"gyro_arw": self.arw, "star_sigma": self.star_sigma.tolist(),
                       "source": dict(self.noise_source), "estimated": dict(self.noise_estimated)},
+            "bias_process": {"kind": self.bias_process.kind, "sigma": self.bias_process.sigma,
+                             "tau_s": self.bias_process.tau, "sigma_u": self.bias_process.sigma_u},
         }
 
 
@@ -142,6 +148,8 @@ def prepare(ds, *, n_sigma_outlier=8.0, settling_time_s=DEFAULT_SETTLING_S, damp
     prep = Prepared(C_GS=C_GS, t_g=t_g, phi_G=phi_G, phi_S=phi_S, t_s=t_s, q_IS=q_IS, rejected=rejected,
                     arw=arw, star_sigma=star_sigma, noise_source=src, noise_estimated=est, gap_s=gap_s,
                     warnings=warnings)
+    prep.bias_process = bias_process_from(ds)
+    prep.bias_grid = BiasGrid.for_record(min(t_g[0], t_s[0]), max(t_g[-1], t_s[-1]), prep.bias_process)
     K_A, K_D = design_observer_gains(settling_time_s, damping)
     prep.observer = run_observer(t_g, phi_S, t_s, q_IS, K_A, K_D)
     # the drift history for the segmentation, with the start transient replaced by the

@@ -19,9 +19,11 @@ angles serve as well, since only ``u·δ`` is used.
 
 Noise per turn: star noise ``uᵀΣ_star u`` averaged over each window, the gyro's angle
 random walk between the windows (exact for the window weights), and the common residual
-bias ``(τ/Φ) g·ε_b`` (correlated between turns, from the bias covariance). The three
-``δK`` follow by generalised least squares over all turns, rows ``[g_x², g_y², g_z²]``, with
-the condition number of the normal matrix reported. An axis with no turn about it gets
+bias ``(τ/Φ) g·ε_b`` (correlated between turns, from the bias covariance), and the bias's
+own variation during the turn (:mod:`~orbcal.calibration.paper.bias_process`). The three
+``δK`` follow by weighted least squares over all turns (weights from each turn's own noise),
+rows ``[g_x², g_y², g_z²]``, with the condition number of the normal matrix reported; the
+covariance carries all three terms. An axis with no turn about it gets
 ``δK = 0`` with σ = 0.1 and a warning.
 """
 
@@ -31,6 +33,7 @@ import numpy as np
 
 from orbcal.attitude.quaternion import qconj, qmul, quat_log
 from orbcal.calibration.paper._result import DIAGONAL, LARGE_B_VAR, LARGE_E_VAR, build_result
+from orbcal.calibration.paper.bias_process import functional_cov
 from orbcal.calibration.paper.prepare import prepare
 from orbcal.calibration.paper.propagate import compensate, propagate_at
 from orbcal.calibration.paper.turns import find_turns
@@ -41,7 +44,9 @@ __all__ = ["scale_factor_manoeuvres", "turn_measurement"]
 
 
 def turn_measurement(turn, t_s, q_IS, Q, theta, star_sigma, arw):
-    """``(y, Φ, τ, σ_white)`` of one turn (module docstring), or None without star samples.
+    """``(y, Φ, τ, σ_white, (t_c, c))`` of one turn (module docstring), or None without star
+    samples. ``c`` (at the interval midpoints ``t_c``) is the weight of the drift on each
+    interval in ``y``: a residual drift ``β(t)`` adds ``∫ c(t) u·β dt``.
 
     ``Q`` (Ns, 4) is the compensated gyro attitude at the star times and ``theta`` (Ns, 3)
     the cumulative compensated increments there (``u·Δθ`` is the angle turned).
@@ -64,7 +69,8 @@ def turn_measurement(turn, t_s, q_IS, Q, theta, star_sigma, arw):
     tail = np.cumsum(a[::-1])[::-1]
     var_rw = arw**2 * np.sum(np.diff(t_s[sl]) * tail[1:] ** 2)
     var_star = float(u**2 @ np.asarray(star_sigma, float) ** 2) * np.sum(a**2)
-    return y, Phi, tau, np.sqrt(var_rw + var_star)
+    ts = t_s[sl]
+    return y, Phi, tau, np.sqrt(var_rw + var_star), (0.5 * (ts[1:] + ts[:-1]), tail[1:])
 
 
 def _star_axis(turn, prep, window_s=10.0):
@@ -111,8 +117,9 @@ def scale_factor_manoeuvres(ds, bias_G, *, cov_bias=None, misalignment=None, dK_
         large σ); the off-diagonal of ``E`` is the input misalignment or zero (large σ).
         Diagnostics: ``turns`` (per turn: times, axis in S and G, angle, ``estimate``
         ``gᵀδK g`` and ``sigma``, ``gyro_axis`` the G axis it is about or None),
-        ``condition_number``, ``cov_dK``, ``cov_dK_b`` (3x3 cross-covariance with the bias)
-        and ``jac_dK_b`` (``∂δK̂/∂ε_b``).
+        ``condition_number``, ``cov_dK`` (total), ``cov_dK_own`` (the turns' own noise only),
+        ``cov_dK_b`` (3x3 cross-covariance with the bias), ``jac_dK_b`` (``∂δK̂/∂ε_b``) and
+        ``bias_weights`` (3, 3, N): ``δK̂ ∋ Σ_a ∫ w β_a`` on ``prep.bias_grid``.
     """
     prep = prepare(ds) if prep is None else prep
     C_GS, C_SG = prep.C_GS, prep.C_SG
@@ -127,7 +134,8 @@ def scale_factor_manoeuvres(ds, bias_G, *, cov_bias=None, misalignment=None, dK_
     cum = np.cumsum(phi_S, axis=0)
     theta = np.stack([np.interp(prep.t_s, prep.t_g, cum[:, i]) for i in range(3)], axis=1)
     turns, not_turns = find_turns(prep.segments, min_angle=min_angle, axis_tol_deg=axis_tol_deg, pad_s=pad_s)
-    rows, k, sw, J, per = [], [], [], [], []
+    rows, k, sw, J, per, W_turn = [], [], [], [], [], []
+    grid, proc = prep.bias_grid, prep.bias_process
     for tr in turns:
         tr = _star_axis(tr, prep)
         m = turn_measurement(tr, prep.t_s, prep.q_IS, Q, theta, prep.star_sigma, prep.arw)
@@ -135,8 +143,10 @@ def scale_factor_manoeuvres(ds, bias_G, *, cov_bias=None, misalignment=None, dK_
             not_turns.append({"t_start": tr.t_start, "t_end": tr.t_end,
                               "reason": "no star samples to compare"})
             continue
-        y, Phi, tau, s_white = m
+        y, Phi, tau, s_white, (t_c, c) = m
         g = C_GS @ tr.u_S
+        # k_i ∋ −(1/Φ) g·∫ c β dt: the drift's own variation during the turn
+        W_turn.append(-(g / Phi)[:, None] * grid.curve(t_c, c)[None, :])
         Jb = (tau / Phi) * g  # k_i ∋ (τ/Φ) g·ε_b  (ε_b the bias estimate's error)
         s_tot = np.sqrt((s_white / Phi) ** 2 + Jb @ P_b @ Jb)
         rows.append(g**2)
@@ -155,8 +165,7 @@ def scale_factor_manoeuvres(ds, bias_G, *, cov_bias=None, misalignment=None, dK_
     cov_dK_b = np.zeros((3, 3))
     if rows:
         A, k, J = np.array(rows), np.array(k), np.array(J)
-        C = np.diag(np.array(sw) ** 2) + J @ P_b @ J.T
-        Ci = np.linalg.inv(C)
+        Ci = np.diag(1.0 / np.array(sw) ** 2)  # weights from the turns' own noise
         F = A.T @ Ci @ A
         diag["condition_number"] = float(np.linalg.cond(F))
         diag["condition_number_geometry"] = float(np.linalg.cond(A)) if len(A) >= 3 else np.inf
@@ -168,8 +177,13 @@ def scale_factor_manoeuvres(ds, bias_G, *, cov_bias=None, misalignment=None, dK_
         L = scale[:, None] * L
         cov_post = scale[:, None] * cov_post * scale[None, :]
         determined = np.sqrt(np.diag(cov_post)) < 0.5 * np.sqrt(LARGE_E_VAR)
-        cov_dK = cov_post
         jac_b = L @ J  # δK̂ ∋ (L J) ε_b
+        W_dK = np.einsum("ji,iam->jam", L, np.array(W_turn))  # δK̂ ∋ Σ W β (the drift's variation)
+        cov_beta_k = functional_cov(np.array(W_turn), proc, grid)
+        for i, t in enumerate(per):
+            t["sigma"] = float(np.hypot(t["sigma"], np.sqrt(cov_beta_k[i, i]) * (1.0 - rows[i] @ dK0)))
+        cov_own = cov_post.copy()
+        cov_dK = cov_own + jac_b @ P_b @ jac_b.T + L @ cov_beta_k @ L.T
         cov_dK_b = jac_b @ P_b
         for j in np.flatnonzero(~determined):
             warnings.append(f"scale_factor: no turn about gyro axis {'xyz'[j]}: δK_{'xyz'[j]} not determined")
@@ -179,7 +193,11 @@ def scale_factor_manoeuvres(ds, bias_G, *, cov_bias=None, misalignment=None, dK_
         cov_dK[~determined, ~determined] = LARGE_E_VAR
         cov_dK_b[~determined] = 0.0
         jac_b[~determined] = 0.0
-        diag["jac_dK_b"] = jac_b
+        W_dK[~determined] = 0.0
+        cov_own[~determined, :] = 0.0
+        cov_own[:, ~determined] = 0.0
+        cov_own[~determined, ~determined] = LARGE_E_VAR
+        diag.update({"jac_dK_b": jac_b, "bias_weights": W_dK, "cov_dK_own": cov_own})
     else:
         warnings.append("scale_factor: no single-axis turn found in the data; δK not determined")
         diag["condition_number"] = np.inf

@@ -15,13 +15,21 @@ Average and 1σ. The bias is the time average of ``Δω̂`` over the steady part
 of ``L = 2.5 T_s`` (about ten correlation times ``1/(ζω_n)``), and ``cov = L · cov(batch
 means) / T``. It is never taken below the white-noise limit ``σ_v²/T`` of
 ``references.md`` in any direction (eigenvalues clipped): the average of the estimate of a
-constant bias tends to ``σ_v/√T``.
+constant bias tends to ``σ_v/√T``. A bias that varies (bias instability, rate random walk)
+adds the variance of the steady part's mean about the record's mean, the contract's truth
+(:mod:`~orbcal.calibration.paper.bias_process`).
+
+With a calibration ``E`` given (the pipeline's second observer pass) the gyro is compensated
+first, the estimate holds in motion too (the paper's background mode), and the steady part
+is the whole record after the start transient, less the star gaps and their settling.
 """
 
 import numpy as np
 
 from orbcal.calibration.paper._result import build_result
+from orbcal.calibration.paper.bias_process import functional_cov
 from orbcal.calibration.paper.prepare import DEFAULT_DAMPING, DEFAULT_SETTLING_S, prepare
+from orbcal.calibration.paper.propagate import compensate
 from orbcal.calibration.paper.windows import intersect_intervals
 from orbcal.estimation.observer import design_observer_gains, observer_steady_state_sigma, run_observer
 
@@ -92,8 +100,21 @@ def window_average(t, x, windows, batch_s):
     return mean, cov, T, int(use.sum())
 
 
+def _mean_rate(t, phi_S, windows):
+    """Mean rate (rad/s, in S) over ``windows`` from the increments."""
+    cum = np.cumsum(phi_S, axis=0)
+    tot, T = np.zeros(3), 0.0
+    for a, b in windows:
+        ia, ib = np.searchsorted(t, [a, b])
+        ib = min(ib, len(t) - 1)
+        if ib > ia:
+            tot += cum[ib] - cum[ia]
+            T += t[ib] - t[ia]
+    return tot / T if T > 0 else np.zeros(3)
+
+
 def zero_drift_observer(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAULT_DAMPING, exclusion=2.0,
-                        prep=None):
+                        E=None, cov_E=None, prep=None):
     """Gyro zero drift from the observer of eq. (6) (method ``"observer"``).
 
     Parameters
@@ -103,6 +124,15 @@ def zero_drift_observer(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAU
         Observer design (:func:`~orbcal.estimation.observer.design_observer_gains`).
     exclusion : float
         Settling times left out after the start, each motion and each star gap.
+    E : ndarray (3, 3), optional
+        A calibration ``E = M C_SG − I`` to remove from the gyro first. With it the estimate
+        is the drift in motion as well (the paper's background mode), and the steady part is
+        the whole record after the start transient, without star gaps and their settling;
+        ``b_G = (I + E) C_GS Δω̂_S``. If ``E`` has undetermined elements (``cov_E`` ≥ 0.05²),
+        only rest is used, as without ``E``.
+    cov_E : ndarray (9, 9), optional
+        Covariance of ``vec E``: an error ``ΔE`` biases the average by ``−ΔE ω̄`` (``ω̄`` the
+        mean rate over the steady part), which is added to the covariance.
     prep : Prepared, optional
         Shared preprocessing (:func:`~orbcal.calibration.paper.prepare.prepare`).
 
@@ -112,18 +142,34 @@ def zero_drift_observer(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAU
         ``b`` and its 1σ; ``M`` not estimated (nominal, large σ). Diagnostics:
         ``bias_history`` (``t`` (K,), ``b_hat`` (K, 3) in G, rad/s), ``steady_window``
         ``(t_start, t_end)`` (the span of the steady part), ``steady_windows`` (K, 2),
-        gains, σ from batch means and from theory.
+        ``steady_mode`` (``"rest"``, ``"compensated"`` or ``"background"``), gains, σ from
+        batch means and from theory, ``jac_b_E`` (3x9, ``∂b̂/∂vec E``), ``cov_b_white``
+        (without the bias's variation) and ``bias_weights`` (3, 3, N) on ``prep.bias_grid``.
     """
     prep = prepare(ds) if prep is None else prep
     K_A, K_D = design_observer_gains(settling_time_s, damping)
-    if settling_time_s == DEFAULT_SETTLING_S and damping == DEFAULT_DAMPING and prep.observer is not None:
+    C_GS = prep.C_GS
+    A_GS = C_GS  # b_G = A_GS b_S
+    compensated = E is not None
+    if compensated and cov_E is not None and np.any(np.diag(np.asarray(cov_E, float)) >= 0.05**2):
+        compensated = False
+    if compensated:
+        E = np.asarray(E, float)
+        phi_S = compensate(prep.t_g, prep.phi_G, prep.C_SG, E=E)
+        A_GS = (np.eye(3) + E) @ C_GS
+        hist = run_observer(prep.t_g, phi_S, prep.t_s, prep.q_IS, K_A, K_D)
+    elif settling_time_s == DEFAULT_SETTLING_S and damping == DEFAULT_DAMPING and prep.observer is not None:
+        phi_S = prep.phi_S
         hist = prep.observer
     else:
-        hist = run_observer(prep.t_g, prep.phi_S, prep.t_s, prep.q_IS, K_A, K_D)
+        phi_S = prep.phi_S
+        hist = run_observer(prep.t_g, phi_S, prep.t_s, prep.q_IS, K_A, K_D)
     warnings = list(prep.warnings)
     windows, after_start = steady_windows(prep, settling_time_s, exclusion)
     mode = "rest"
-    if len(windows) == 0 or np.sum(windows[:, 1] - windows[:, 0]) < 2 * settling_time_s:
+    if compensated:
+        windows, mode = after_start, "compensated"
+    elif len(windows) == 0 or np.sum(windows[:, 1] - windows[:, 0]) < 2 * settling_time_s:
         windows, mode = after_start, "background"
         warnings.append("observer: no rest long enough in the data; the drift is averaged over motion "
                         "and absorbs the scale-factor and misalignment terms E ω")
@@ -138,22 +184,34 @@ def zero_drift_observer(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAU
         # never below the white-noise limit σ_v²/T in any direction: clip the eigenvalues
         val, vec = np.linalg.eigh(cov_S)
         cov_S = (vec * np.maximum(val, prep.arw**2 / T)) @ vec.T
-    C_GS = prep.C_GS
+    # ∂b̂/∂vec E = −(I ⊗ ω̄ᵀ): the calibration error times the mean rate over the steady part
+    w_bar_G = A_GS @ _mean_rate(prep.t_g, phi_S, windows)
+    jac_b_E = -np.kron(np.eye(3), w_bar_G[None, :])
     if not np.all(np.isfinite(b_S)):
         b_G, cov_b = None, None
         warnings.append("observer: no usable steady part; the drift is not determined")
     else:
-        b_G, cov_b = C_GS @ b_S, C_GS @ cov_S @ C_GS.T
+        b_G, cov_b = A_GS @ b_S, A_GS @ cov_S @ A_GS.T
+        if compensated and cov_E is not None:
+            cov_b = cov_b + jac_b_E @ np.asarray(cov_E, float) @ jac_b_E.T
+    # the bias's own variation: the steady part's mean is not the record's mean
+    w_obs = prep.bias_grid.windows_mean(windows)
+    W_b = np.einsum("ia,m->iam", np.eye(3), w_obs)
+    cov_beta = functional_cov(W_b, prep.bias_process, prep.bias_grid)
+    cov_white = cov_b
+    if cov_b is not None:
+        cov_b = cov_b + cov_beta
     step = max(1, int(round(prep.star_dt / np.median(np.diff(prep.t_g)))))
     ok = np.all(np.isfinite(hist.b_S), axis=1)
     diag = prep.base_diagnostics()
     diag.update({
-        "bias_history": {"t": hist.t[ok][::step], "b_hat": (hist.b_S[ok] @ C_GS.T)[::step]},
+        "bias_history": {"t": hist.t[ok][::step], "b_hat": (hist.b_S[ok] @ A_GS.T)[::step]},
         "steady_window": (float(windows[0, 0]), float(windows[-1, 1])) if len(windows) else (np.nan, np.nan),
         "steady_windows": windows, "steady_mode": mode, "steady_duration_s": T, "n_batches": nb,
         "gains": {"K_A": K_A, "K_Delta": K_D, "settling_time_s": settling_time_s, "damping": damping},
         "sigma_per_sample": observer_steady_state_sigma(K_A, K_D, prep.star_sigma, prep.star_dt, prep.arw),
-        "sigma_theory_G": np.sqrt(np.diag(C_GS @ cov_theory @ C_GS.T)),
+        "sigma_theory_G": np.sqrt(np.diag(A_GS @ cov_theory @ A_GS.T)),
+        "jac_b_E": jac_b_E, "mean_rate_G": w_bar_G, "bias_weights": W_b, "cov_b_white": cov_white,
     })
     warnings.append("observer: estimates the zero drift only; M is reported nominal with a large σ")
     return build_result("observer", C_GS, b_G=b_G, cov_b=cov_b, warnings=warnings, diagnostics=diag)
