@@ -1,0 +1,519 @@
+"""Numba kernels of the calibration Kalman filter (:mod:`orbcal.calibration.ekf`).
+
+Nominal state: the attitude ``q_IS`` and the parameters ``b̂`` (rad/s, G) and ``M̂`` (3x3).
+Error state (15, resolved in the star-tracker frame S)::
+
+    x = [δθ (3), δb (3), vec δM (9, row-major)],   q_IS = q̂_IS ⊗ exp(δθ), b = b̂ + δb, M = M̂ + δM
+
+Error kinematics (Markley & Crassidis 2014, eq. 6.60, with ``ω̂_S = M̂⁻¹(ω* − b̂)``)::
+
+    δθ̇ = −[ω̂×] δθ − M̂⁻¹ (δb + (I ⊗ ω̃ᵀ) vec δM + n_v),   δḃ = n_u,   vec δṀ = n_M
+
+(``ω̃`` the rate of the ``δM`` Jacobian, see ``ekf.py``). Over a gyro step of length ``h``:
+``Φ_θθ = exp(−[φ×])`` with ``φ`` the step's rotation vector, ``Φ_θp ≈ −h (I − [φ×]/2) M̂⁻¹
+[I, I ⊗ ω̃ᵀ]``, ``Q_θθ = σ_v² h M̂⁻¹M̂⁻ᵀ``. The parameters have ``Φ = I``, so the 15x15
+covariance is propagated only at star-tracker times (and at least every ``dt_cov`` seconds
+in gaps) with the transition accumulated over the gyro steps in between; only the rows and
+columns of ``δθ`` change. Updates: ``H = [I 0 0]``, ``R = diag(σ²)`` in S, Joseph form;
+the whole error state is folded into the nominal after each update (``x = 0`` between).
+"""
+
+import math
+
+import numpy as np
+
+from orbcal._jit import jit
+from orbcal.attitude.kernels import qerror_into, qpropagate_inplace
+
+__all__ = ["run_filter", "inv3_into", "STATUS_UNUSED", "STATUS_ACCEPTED", "STATUS_REJECTED", "STATUS_SCREENED",
+           "STATUS_INIT", "HIST_WIDTH"]
+
+STATUS_UNUSED = 0  # outside the gyro coverage (or after the last gyro sample)
+STATUS_ACCEPTED = 1
+STATUS_REJECTED = 2  # failed the chi-square gate
+STATUS_INIT = 3  # the attitude was (re)started from this sample
+STATUS_SCREENED = 4  # removed by the pre-screen before the filter
+HIST_WIDTH = 24  # b (3), vec M (9), σ_b (3), σ_M (9)
+
+
+@jit
+def inv3_into(A, out):
+    """``out = A⁻¹`` (3x3, cofactors); returns ``det A``."""
+    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+    c10 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+    c20 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+    det = A[0, 0] * c00 + A[0, 1] * c10 + A[0, 2] * c20
+    out[0, 0] = c00 / det
+    out[1, 0] = c10 / det
+    out[2, 0] = c20 / det
+    out[0, 1] = (A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]) / det
+    out[1, 1] = (A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]) / det
+    out[2, 1] = (A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]) / det
+    out[0, 2] = (A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]) / det
+    out[1, 2] = (A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]) / det
+    out[2, 2] = (A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]) / det
+    return det
+
+
+@jit
+def _set_params(M, Minv, GG):
+    """``Minv = M⁻¹``, ``GG = M⁻¹M⁻ᵀ`` (the ARW covariance shape in S)."""
+    inv3_into(M, Minv)
+    for r in range(3):
+        for c in range(3):
+            GG[r, c] = Minv[r, 0] * Minv[c, 0] + Minv[r, 1] * Minv[c, 1] + Minv[r, 2] * Minv[c, 2]
+
+
+@jit
+def _corrected(Minv, raw, b, out):
+    """``out = M̂⁻¹ (raw − b̂)``: the gyro's rate in S."""
+    x, y, z = raw[0] - b[0], raw[1] - b[1], raw[2] - b[2]
+    for r in range(3):
+        out[r] = Minv[r, 0] * x + Minv[r, 1] * y + Minv[r, 2] * z
+
+
+@jit
+def _jacobian_rate(Minv, b, avg_w, avg_d, thr2, k2, rel2, pd, out, tmp):
+    """The ``δM`` Jacobian's rate: the gyro's rate in S on the short window, projected on
+    the direction of the long one, each component that is not significant set to zero.
+
+    ``ω_W = M̂⁻¹(ω̄*_W − b̂)`` and ``ω_D = M̂⁻¹(ω̄*_D − b̂)`` (short and long windows);
+    ``ω̄ = ω_D (ω_D·ω_W)/|ω_D|²``: the magnitude follows the rotation profile, the
+    direction carries only the long window's noise (noise across the axis that enters the
+    Jacobian is correlated with the attitude innovations and would "inform" the
+    combinations of ``M``'s columns a rotation about one axis cannot tell apart). A
+    component is kept if ``ω_D,k² > k2 var(ω_D,k)``, the variance the parameters'
+    uncertainty gives it (``pd``: the variances of ``b`` and ``vec M``): ``var(ω_k) ≈
+    Σ_c (M̂⁻¹)_kc² (σ²_b,c + Σ_l σ²_M,cl ω_l²) + rel2 |ω|²`` (``rel2``, a relative floor for
+    the linearisation errors ``P`` does not hold), and shrunk by ``1 − thr2_k/ω_D,k²``
+    against the noise of the average (``_batch_rates``; 1e-6 in a slew) where that is
+    positive. The first test is all-or-nothing: a smooth factor would turn the Jacobian
+    away from the rotation axis by a few percent while ``M̂`` is still uncertain."""
+    _corrected(Minv, avg_w, b, out)
+    _corrected(Minv, avg_d, b, tmp)
+    w0, w1, w2 = tmp[0] * tmp[0], tmp[1] * tmp[1], tmp[2] * tmp[2]
+    nd = w0 + w1 + w2
+    dp = 0.0
+    if nd > 0.0:
+        dp = (out[0] * tmp[0] + out[1] * tmp[1] + out[2] * tmp[2]) / nd
+    u0 = pd[0] + pd[3] * w0 + pd[4] * w1 + pd[5] * w2
+    u1 = pd[1] + pd[6] * w0 + pd[7] * w1 + pd[8] * w2
+    u2 = pd[2] + pd[9] * w0 + pd[10] * w1 + pd[11] * w2
+    floor = rel2 * nd
+    for k in range(3):
+        var = (Minv[k, 0] * Minv[k, 0] * u0 + Minv[k, 1] * Minv[k, 1] * u1 + Minv[k, 2] * Minv[k, 2] * u2
+               + floor)
+        d2 = tmp[k] * tmp[k]
+        if d2 > k2 * var and d2 > thr2[k]:
+            out[k] = dp * tmp[k] * (1.0 - thr2[k] / d2)
+        else:
+            out[k] = 0.0
+
+
+@jit
+def _param_variances(P, pd):
+    """``pd = diag P`` of the parameters (12: ``b``, then ``vec M``)."""
+    for k in range(12):
+        pd[k] = P[3 + k, 3 + k]
+
+
+@jit
+def _rot_neg(phi, C):
+    """``C = exp(−[φ×]) = I − s[φ×] + c[φ×]²`` (Rodrigues)."""
+    a2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+    if a2 < 1e-8:
+        s = 1.0 - a2 / 6.0
+        c = 0.5 - a2 / 24.0
+    else:
+        a = math.sqrt(a2)
+        s = math.sin(a) / a
+        c = (1.0 - math.cos(a)) / a2
+    x, y, z = phi[0], phi[1], phi[2]
+    C[0, 0] = 1.0 + c * (x * x - a2)
+    C[1, 1] = 1.0 + c * (y * y - a2)
+    C[2, 2] = 1.0 + c * (z * z - a2)
+    C[0, 1] = s * z + c * x * y
+    C[1, 0] = -s * z + c * x * y
+    C[0, 2] = -s * y + c * x * z
+    C[2, 0] = s * y + c * x * z
+    C[1, 2] = s * x + c * y * z
+    C[2, 1] = -s * x + c * y * z
+
+
+@jit
+def _accumulate(w0, w1, wj, h, Minv, GG, arw2, Att, Atp, Aq, phi, C, A, T):
+    """One gyro step (rate ``w0`` → ``w1`` linearly over ``h``; Jacobian rate ``wj``) into
+    the interval's ``Att`` (3x3), ``Atp`` (3x12), ``Aq`` (3x3); leaves the step's rotation
+    vector (trapezoid plus the coning term ``h²/12 w0 × w1``) in ``phi``."""
+    hh = h * h / 12.0
+    phi[0] = 0.5 * (w0[0] + w1[0]) * h + hh * (w0[1] * w1[2] - w0[2] * w1[1])
+    phi[1] = 0.5 * (w0[1] + w1[1]) * h + hh * (w0[2] * w1[0] - w0[0] * w1[2])
+    phi[2] = 0.5 * (w0[2] + w1[2]) * h + hh * (w0[0] * w1[1] - w0[1] * w1[0])
+    _rot_neg(phi, C)
+    # A = −h (I − [φ×]/2) M̂⁻¹ : ∫₀ʰ exp(−[ω×](h−s)) ds M̂⁻¹ to second order
+    for c in range(3):
+        m0, m1, m2 = Minv[0, c], Minv[1, c], Minv[2, c]
+        A[0, c] = -h * (m0 - 0.5 * (phi[1] * m2 - phi[2] * m1))
+        A[1, c] = -h * (m1 - 0.5 * (phi[2] * m0 - phi[0] * m2))
+        A[2, c] = -h * (m2 - 0.5 * (phi[0] * m1 - phi[1] * m0))
+    # Att ← C Att ; Atp ← C Atp + [A, A ⊗ wjᵀ] ; Aq ← C Aq Cᵀ + σ_v² h M̂⁻¹M̂⁻ᵀ
+    for c in range(3):
+        t0, t1, t2 = Att[0, c], Att[1, c], Att[2, c]
+        for r in range(3):
+            Att[r, c] = C[r, 0] * t0 + C[r, 1] * t1 + C[r, 2] * t2
+    for c in range(12):
+        t0, t1, t2 = Atp[0, c], Atp[1, c], Atp[2, c]
+        for r in range(3):
+            Atp[r, c] = C[r, 0] * t0 + C[r, 1] * t1 + C[r, 2] * t2
+    for r in range(3):
+        for c in range(3):
+            a = A[r, c]
+            Atp[r, c] += a
+            Atp[r, 3 + 3 * c] += a * wj[0]
+            Atp[r, 4 + 3 * c] += a * wj[1]
+            Atp[r, 5 + 3 * c] += a * wj[2]
+    for r in range(3):
+        for c in range(3):
+            T[r, c] = C[r, 0] * Aq[0, c] + C[r, 1] * Aq[1, c] + C[r, 2] * Aq[2, c]
+    for r in range(3):
+        for c in range(3):
+            Aq[r, c] = T[r, 0] * C[c, 0] + T[r, 1] * C[c, 1] + T[r, 2] * C[c, 2] + arw2 * h * GG[r, c]
+
+
+@jit
+def _predict(P, Att, Atp, Aq, dT, wbar, rrw2, qM2, Minv, GG, T, U):
+    """``P ← Φ P Φᵀ + Q``, ``Φ = [[Att, Atp], [0, I]]``; the random walks of ``b`` (σ_u²) and
+    of ``vec M`` (``qM2``, 9) with their coupling into ``δθ`` to first order in the
+    interval's rotation (``wbar`` its mean Jacobian rate)."""
+    n = 15
+    # T = Φ_θ: P (the new θ rows)
+    for c in range(n):
+        acc0 = 0.0
+        acc1 = 0.0
+        acc2 = 0.0
+        for k in range(3):
+            p = P[k, c]
+            acc0 += Att[0, k] * p
+            acc1 += Att[1, k] * p
+            acc2 += Att[2, k] * p
+        for m in range(12):
+            p = P[3 + m, c]
+            acc0 += Atp[0, m] * p
+            acc1 += Atp[1, m] * p
+            acc2 += Atp[2, m] * p
+        T[0, c] = acc0
+        T[1, c] = acc1
+        T[2, c] = acc2
+    # U = (Φ P) Φ_θ:ᵀ (the new θ columns): rows θ of ΦP are T, the others are P's
+    for r in range(n):
+        for c in range(3):
+            acc = 0.0
+            if r < 3:
+                for k in range(3):
+                    acc += T[r, k] * Att[c, k]
+                for m in range(12):
+                    acc += T[r, 3 + m] * Atp[c, m]
+            else:
+                for k in range(3):
+                    acc += P[r, k] * Att[c, k]
+                for m in range(12):
+                    acc += P[r, 3 + m] * Atp[c, m]
+            U[r, c] = acc
+    for r in range(n):
+        for c in range(3):
+            P[r, c] = U[r, c]
+            P[c, r] = U[r, c]
+    for r in range(3):
+        for c in range(3):
+            P[r, c] = 0.5 * (U[r, c] + U[c, r]) + Aq[r, c]
+    if rrw2 > 0.0:
+        q1 = rrw2 * dT
+        q2 = rrw2 * dT * dT / 2.0
+        q3 = rrw2 * dT * dT * dT / 3.0
+        for r in range(3):
+            P[3 + r, 3 + r] += q1
+            for c in range(3):
+                # δθ ≈ −M̂⁻¹ ∫ δb: Q_θb = −M̂⁻¹ q2, Q_θθ += M̂⁻¹M̂⁻ᵀ q3
+                P[r, 3 + c] -= Minv[r, c] * q2
+                P[3 + c, r] -= Minv[r, c] * q2
+                P[r, c] += GG[r, c] * q3
+    for c in range(3):
+        for k in range(3):
+            m = 3 * c + k
+            q = qM2[m]
+            if q > 0.0:
+                P[6 + m, 6 + m] += q * dT
+                # δθ ≈ −M̂⁻¹ ∫ δM ω̄: B[r, m] = −M̂⁻¹[r, c] ω̄_k
+                q2 = q * dT * dT / 2.0
+                q3 = q * dT * dT * dT / 3.0 * wbar[k] * wbar[k]
+                for r in range(3):
+                    v = -Minv[r, c] * wbar[k] * q2
+                    P[r, 6 + m] += v
+                    P[6 + m, r] += v
+                    for s in range(3):
+                        P[r, s] += Minv[r, c] * Minv[s, c] * q3
+
+
+@jit
+def _update(P, nu, R, gate, K, L, Z, dx):
+    """Kalman update with ``H = [I 0 0]``, ``R = diag(R)`` (Joseph form). Returns the NIS,
+    or −NIS when ``nu`` fails the gate (nothing is changed then); ``dx`` gets ``K ν``."""
+    n = 15
+    s00 = P[0, 0] + R[0]
+    s11 = P[1, 1] + R[1]
+    s22 = P[2, 2] + R[2]
+    s01 = P[0, 1]
+    s02 = P[0, 2]
+    s12 = P[1, 2]
+    c00 = s11 * s22 - s12 * s12
+    c01 = s02 * s12 - s01 * s22
+    c02 = s01 * s12 - s02 * s11
+    det = s00 * c00 + s01 * c01 + s02 * c02
+    if not det > 0.0:
+        return -np.inf
+    i00, i01, i02 = c00 / det, c01 / det, c02 / det
+    i11 = (s00 * s22 - s02 * s02) / det
+    i12 = (s01 * s02 - s00 * s12) / det
+    i22 = (s00 * s11 - s01 * s01) / det
+    nis = (nu[0] * (i00 * nu[0] + i01 * nu[1] + i02 * nu[2])
+           + nu[1] * (i01 * nu[0] + i11 * nu[1] + i12 * nu[2])
+           + nu[2] * (i02 * nu[0] + i12 * nu[1] + i22 * nu[2]))
+    if nis > gate:
+        return -nis
+    # L = P Hᵀ, K = L S⁻¹, dx = K ν
+    for r in range(n):
+        l0, l1, l2 = P[r, 0], P[r, 1], P[r, 2]
+        L[r, 0], L[r, 1], L[r, 2] = l0, l1, l2
+        K[r, 0] = l0 * i00 + l1 * i01 + l2 * i02
+        K[r, 1] = l0 * i01 + l1 * i11 + l2 * i12
+        K[r, 2] = l0 * i02 + l1 * i12 + l2 * i22
+        dx[r] = K[r, 0] * nu[0] + K[r, 1] * nu[1] + K[r, 2] * nu[2]
+    # Joseph: P⁺ = (I−KH) P (I−KH)ᵀ + K R Kᵀ = P − K Lᵀ − Z Kᵀ + K R Kᵀ, Z = L − K P_θθ
+    for r in range(n):
+        for k in range(3):
+            Z[r, k] = L[r, k] - (K[r, 0] * L[k, 0] + K[r, 1] * L[k, 1] + K[r, 2] * L[k, 2])
+    for r in range(n):
+        for c in range(r, n):
+            v = P[r, c]
+            for k in range(3):
+                v += K[r, k] * (R[k] * K[c, k] - L[c, k]) - Z[r, k] * K[c, k]
+            P[r, c] = v
+            P[c, r] = v
+    return nis
+
+
+@jit
+def _restart_attitude(P, R):
+    """The attitude forgets everything: ``P_θθ = R``, no correlation with the parameters."""
+    for r in range(15):
+        for c in range(3):
+            P[r, c] = 0.0
+            P[c, r] = 0.0
+    for r in range(3):
+        P[r, r] = R[r]
+
+
+@jit
+def _flush(P, Att, Atp, Aq, dT, wsum, rrw2, qM2, Minv, GG, pd, T, U, wbar):
+    """Propagate the covariance over the accumulated interval and restart the accumulation."""
+    for k in range(3):
+        wbar[k] = wsum[k] / dT
+        wsum[k] = 0.0
+    _predict(P, Att, Atp, Aq, dT, wbar, rrw2, qM2, Minv, GG, T, U)
+    _param_variances(P, pd)
+    for r in range(3):
+        for c in range(3):
+            Att[r, c] = 1.0 if r == c else 0.0
+            Aq[r, c] = 0.0
+        for c in range(12):
+            Atp[r, c] = 0.0
+
+
+@jit
+def _raw_at(raw, increments, t_g, i, t, out):
+    """The measured rate at ``t`` in gyro interval ``i`` (linear, or the interval's mean)."""
+    if increments:
+        for k in range(3):
+            out[k] = raw[i, k]
+    else:
+        f = (t - t_g[i]) / (t_g[i + 1] - t_g[i])
+        for k in range(3):
+            out[k] = raw[i, k] + (raw[i + 1, k] - raw[i, k]) * f
+
+
+@jit
+def _record(hist, row, b, M, P):
+    for k in range(3):
+        hist[row, k] = b[k]
+        hist[row, 12 + k] = math.sqrt(max(P[3 + k, 3 + k], 0.0))
+    for r in range(3):
+        for c in range(3):
+            m = 3 * r + c
+            hist[row, 3 + m] = M[r, c]
+            hist[row, 15 + m] = math.sqrt(max(P[6 + m, 6 + m], 0.0))
+
+
+@jit
+def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, use, R, arw, rrw, qM2, gate,
+               dt_cov, hist_dt, b, M, P, q_pred, q_post, nu_out, nis_out, status, hist_t, hist):
+    """Run the calibration filter over a whole record (the time loop in one kernel).
+
+    Parameters
+    ----------
+    t_g : ndarray, shape (Ng,)
+        Gyro times (s), strictly increasing.
+    raw : ndarray, shape (Ng, 3) or (Ng−1, 3)
+        Measured rate ``ω*_G`` (rad/s): at ``t_g`` (rate gyro, linear in between), or the
+        mean rate of each interval ``(t_g[i], t_g[i+1]]`` (``increments``).
+    increments : bool
+        Which of the two ``raw`` is.
+    avg_w, avg_d : ndarray, shape (Ng−1, 3)
+        ``ω*_G`` averaged over the Jacobian and the detection windows, per interval (rad/s).
+    thr2, k2, rel2 : ndarray, shape (3,), float, float
+        Squared significance threshold of the detection-window rate in S ((rad/s)²) from
+        its noise; the squared factor on its variance from the parameters' uncertainty;
+        the squared relative floor of that σ (per unit of the rate's magnitude).
+    t_s, q_meas : ndarray, shape (Ns,), (Ns, 4)
+        Star times (s, latency removed) and measured ``q_IS``.
+    use : ndarray, shape (Ns,), int8
+        0: skip the sample (pre-screened outlier; status ``STATUS_SCREENED``).
+    R : ndarray, shape (3,)
+        Star noise variances about S x, y, z (rad²).
+    arw, rrw : float
+        σ_v (rad/√s), σ_u (rad/s^1.5).
+    qM2 : ndarray, shape (9,)
+        Random-walk intensity of each element of ``M`` (row-major, 1/s).
+    gate : float
+        NIS threshold (chi-square, 3 dof); ``inf`` disables.
+    dt_cov : float
+        Longest interval (s) between covariance propagations (and longest integration step).
+    hist_dt : float
+        Spacing (s) of the recorded history.
+    b, M, P : ndarray, shapes (3,), (3, 3), (15, 15)
+        In: the prior (``P``'s attitude block is replaced at the first sample); out: the
+        final estimate and covariance.
+    q_pred, q_post, nu_out, nis_out, status : outputs, shapes (Ns, 4), (Ns, 4), (Ns, 3), (Ns,), (Ns,)
+        Attitude before and after each update, innovation (rad, S), NIS, sample status.
+    hist_t, hist : outputs, shapes (H,), (H, 24)
+        History at ``hist_dt`` spacing and at the end: ``b, vec M, σ_b, σ_M``.
+
+    Returns
+    -------
+    n_hist : int
+        Rows of ``hist`` written.
+    n_reinit : int
+        Attitude re-initialisations after the first (the filter had lost the attitude).
+    """
+    Ng, Ns, H = t_g.shape[0], t_s.shape[0], hist_t.shape[0]
+    for j in range(Ns):
+        status[j] = STATUS_SCREENED if use[j] == 0 else STATUS_UNUSED
+        nis_out[j] = 0.0
+        nu_out[j, :] = 0.0
+        q_pred[j, :] = q_meas[j, :]
+        q_post[j, :] = q_meas[j, :]
+    j = 0
+    while j < Ns and (t_s[j] < t_g[0] or use[j] == 0):
+        j += 1
+    if j >= Ns or Ng < 2 or t_s[j] > t_g[Ng - 1]:
+        return 0, 0
+    Minv, GG, Att, Aq = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3))
+    C, A, T3 = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3))
+    Atp, T = np.zeros((3, 12)), np.zeros((3, 15))
+    U, K, L, Z = np.zeros((15, 3)), np.zeros((15, 3)), np.zeros((15, 3)), np.zeros((15, 3))
+    v = np.zeros((10, 3))  # phi, nu, rc, re, wc, we, wj, tmp, wsum, wbar
+    dx, pd = np.zeros(15), np.zeros(12)
+    for k in range(3):
+        Att[k, k] = 1.0
+    _set_params(M, Minv, GG)
+    _restart_attitude(P, R)
+    _param_variances(P, pd)
+    status[j] = STATUS_INIT
+    j_init = j
+    q = q_meas[j].copy()
+    i = 0
+    while i < Ng - 2 and t_g[i + 1] <= t_s[j]:
+        i += 1
+    tc = t_s[j]
+    arw2, rrw2 = arw * arw, rrw * rrw
+    dT = 0.0
+    n_hist, n_reinit, accepted_since_init, consec_rej = 0, 0, 0, 0
+    t_hist0 = t_s[j]
+    t_next = t_hist0
+    j_last = j
+    for j in range(j_init + 1, Ns):
+        ts = t_s[j]
+        if ts > t_g[Ng - 1]:
+            break
+        while tc < ts:  # propagate tc → ts over the gyro intervals
+            te = min(t_g[i + 1], ts, tc + dt_cov)
+            h = te - tc
+            if h > 0.0:
+                _raw_at(raw, increments, t_g, i, tc, v[2])
+                _raw_at(raw, increments, t_g, i, te, v[3])
+                _corrected(Minv, v[2], b, v[4])
+                _corrected(Minv, v[3], b, v[5])
+                _jacobian_rate(Minv, b, avg_w[i], avg_d[i], thr2, k2, rel2, pd, v[6], v[7])
+                _accumulate(v[4], v[5], v[6], h, Minv, GG, arw2, Att, Atp, Aq, v[0], C, A, T3)
+                qpropagate_inplace(q, v[0])
+                dT += h
+                for k in range(3):
+                    v[8, k] += h * v[6, k]
+            tc = te
+            if tc >= t_g[i + 1] and i < Ng - 2:
+                i += 1
+            if dT >= dt_cov and tc < ts:  # a long gap: propagate the covariance on the way
+                _flush(P, Att, Atp, Aq, dT, v[8], rrw2, qM2, Minv, GG, pd, T, U, v[9])
+                dT = 0.0
+        if dT > 0.0:
+            _flush(P, Att, Atp, Aq, dT, v[8], rrw2, qM2, Minv, GG, pd, T, U, v[9])
+            dT = 0.0
+        q_pred[j, :] = q
+        q_post[j, :] = q
+        j_last = j
+        if use[j] == 0:
+            continue
+        nu = v[1]
+        qerror_into(q, q_meas[j], nu)
+        nu_out[j, :] = nu
+        nis = _update(P, nu, R, gate, K, L, Z, dx)
+        if nis < 0.0:
+            status[j] = STATUS_REJECTED
+            nis_out[j] = -nis
+            consec_rej += 1
+            if consec_rej >= (5 if accepted_since_init == 0 else 50):
+                # the attitude was lost (or started on an outlier): restart from here
+                if accepted_since_init == 0:
+                    status[j_init] = STATUS_REJECTED
+                else:
+                    n_reinit += 1
+                _restart_attitude(P, R)
+                q[:] = q_meas[j]
+                q_post[j, :] = q
+                status[j] = STATUS_INIT
+                j_init = j
+                accepted_since_init, consec_rej = 0, 0
+        else:
+            status[j] = STATUS_ACCEPTED
+            nis_out[j] = nis
+            accepted_since_init += 1
+            consec_rej = 0
+            # reset: fold the error state into the nominal
+            qpropagate_inplace(q, dx)
+            for k in range(3):
+                b[k] += dx[3 + k]
+            for r in range(3):
+                for c in range(3):
+                    M[r, c] += dx[6 + 3 * r + c]
+            _set_params(M, Minv, GG)
+            _param_variances(P, pd)
+            q_post[j, :] = q
+        if ts >= t_next and n_hist < H - 1:
+            hist_t[n_hist] = ts
+            _record(hist, n_hist, b, M, P)
+            n_hist += 1
+            t_next = t_hist0 + hist_dt * (math.floor((ts - t_hist0) / hist_dt + 1e-9) + 1.0)
+    if n_hist == 0 or hist_t[n_hist - 1] < t_s[j_last]:
+        hist_t[n_hist] = t_s[j_last]
+        _record(hist, n_hist, b, M, P)
+        n_hist += 1
+    return n_hist, n_reinit

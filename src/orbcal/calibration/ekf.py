@@ -1,0 +1,322 @@
+"""Online calibration: a Kalman filter for the attitude, the gyro bias and the matrix ``M``.
+
+The model is the contract's (``../shared/interface.md``): ``ω*_G = M ω_S + b + n_v`` with
+the angle random walk σ_v, a bias that may walk (σ_u, the spec's ``gyro_rrw``), and
+``q_IS,meas = q_IS ⊗ exp(δξ)``, ``δξ ~ N(0, diag(star_sigma²))`` in S. The filter is the
+multiplicative EKF of Lefferts, Markley & Shuster (1982) augmented with the calibration
+parameters, as in Pittelkau's alignment-calibration filter ("Kalman filtering for
+spacecraft system alignment calibration", J. Guidance, Control, and Dynamics 24(6), 2001),
+with his scale-factor/misalignment states replaced by the 9 free elements of ``M`` (all
+relative to the star tracker: "Everything is relative in spacecraft system alignment
+calibration", J. Spacecraft and Rockets 39(3), 2002). Error state in S:
+``[δθ (3), δb (3), vec δM (9)]``; the kernels are in ``_ekf_kernels``.
+
+- Propagation with ``ω̂_S = M̂⁻¹(ω* − b̂)`` at every gyro sample; the 15x15 covariance only
+  at the star-tracker samples, with the transition accumulated in between.
+- The ``δM`` Jacobian uses a smoothed rate, not the raw gyro: ``M̂⁻¹(ω̄* − b̂)`` averaged
+  over ``jacobian_window_s`` (centred) and each component shrunk to zero where its
+  ``detect_window_s`` average is below ``shrink_k`` times its noise and the bias σ. With the
+  noisy rate the gyro's own angle random walk would look like rotation and "inform" ``M``
+  in holds (an errors-in-variables effect; see ``batch.py``). The centred windows make the
+  Jacobian look ahead by half the detection window (5 s): an onboard filter buffers that.
+- Updates with the anisotropic ``R`` in S; a chi-square gate (``gate_nis``, 3 dof) and a
+  pre-screen of gross outliers (star-to-star against gyro increments); both are counted.
+- Prior (weak, documented): ``b ~ N(0, prior_sigma_b²)`` (1e-2 rad/s), ``M ~ N(C_GS,
+  prior_sigma_M²)`` (0.05 per element), as the batch estimator's. Parameters the data do
+  not determine stay there with that σ and a warning.
+- Process noise: ARW on the attitude, RRW on the bias, and ``misalignment_process_noise``
+  (per √s, on every element of ``M``, or a 3x3 array per element) so that a slowly varying
+  ``M`` (thermal, orbit-periodic) is tracked.
+
+Without noise specs in the dataset the levels are estimated as the batch estimator does
+(its helpers): a first pass with provisional levels, then the star σ (and a significant
+rate random walk) from the residuals, and a second pass. See ``docs/ekf.md``.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+from scipy.ndimage import median_filter
+
+from orbcal.attitude.quaternion import qconj, qmul, quat_log
+from orbcal.calibration import _batch_noise as _n
+from orbcal.calibration import _ekf_kernels as _k
+from orbcal.calibration.batch import (
+    GATE_NIS,
+    PARAMETER_NAMES,
+    PRIOR_LIMITED,
+    PRIOR_SIGMA_B,
+    PRIOR_SIGMA_M,
+    _spec_noise,
+)
+from orbcal.calibration.result import CalibrationResult
+from orbcal.errors import DatasetError
+
+__all__ = ["CalibrationKalmanFilter", "calibrate_ekf", "STAR_SIGMA_FLOOR"]
+
+STAR_SIGMA_FLOOR = 3e-6  # rad (0.6″): the smallest star noise assumed (it also covers linearisation errors)
+JACOBIAN_REL_FLOOR = 1e-3  # σ floor of a Jacobian rate component, per unit of |ω| (see _ekf_kernels)
+RATE_FLOOR = 1e-7  # rad/s: floor of the detection-window noise (noise-free data: holds stay holds)
+SCREEN_K = 10.0  # pre-screen threshold in robust σ of the detrended star-minus-gyro increments
+
+
+def _gyro_input(ds):
+    """``(t_g, raw, increments)``: rates at ``t_g`` (Ng, 3), or interval mean rates (Ng−1, 3)."""
+    g = ds.gyro
+    t = np.ascontiguousarray(g.t, dtype=float)
+    if g.kind == "rate":
+        return t, np.ascontiguousarray(g.omega_G, dtype=float), False
+    return t, np.ascontiguousarray(np.asarray(g.dtheta_G, float)[1:] / np.diff(t)[:, None]), True
+
+
+def _gyro_angle(t_g, raw, increments):
+    """``∫ ω* dt`` (Ng, 3) at the gyro times (rad, G; trapezoidal for a rate gyro)."""
+    h = np.diff(t_g)[:, None]
+    cum = np.zeros((t_g.size, 3))
+    cum[1:] = np.cumsum(raw * h if increments else 0.5 * (raw[1:] + raw[:-1]) * h, axis=0)
+    return cum
+
+
+def _window_mean(t_g, cum, t_eval, window):
+    """Mean rate over ``[t − w/2, t + w/2]`` (clipped to the data), from the angle ``cum``."""
+    lo = np.maximum(t_eval - 0.5 * window, t_g[0])
+    hi = np.minimum(t_eval + 0.5 * window, t_g[-1])
+    width = np.maximum(hi - lo, 1e-12)
+    out = np.empty((t_eval.size, 3))
+    for k in range(3):
+        out[:, k] = (np.interp(hi, t_g, cum[:, k]) - np.interp(lo, t_g, cum[:, k])) / width
+    return np.ascontiguousarray(out)
+
+
+def _robust_sigma(x):
+    return 1.4826 * np.median(np.abs(x - np.median(x, axis=0)), axis=0)
+
+
+def _detect_noise(t_g, cum, arw, window):
+    """σ (3, G) of a ``window``-second mean rate: the larger of ``σ_v/√window`` and the
+    robust spread of consecutive window means (which also holds quantisation, flicker)."""
+    sig = np.full(3, arw / np.sqrt(window))
+    edges = np.arange(t_g[0], t_g[-1], window)
+    if edges.size >= 8:
+        means = np.column_stack([np.diff(np.interp(edges, t_g, cum[:, k])) for k in range(3)]) / window
+        sig = np.maximum(sig, _robust_sigma(np.diff(means, axis=0)) / np.sqrt(2.0))
+    return sig
+
+
+def screen_star(t_g, cum, t_s, q_meas, C_SG, star_sigma, arw, k=SCREEN_K):
+    """Pre-screen gross star outliers: ``use`` (Ns,) int8, 0 for a sample to skip.
+
+    The star-to-star rotation against the gyro's (nominal ``C_SG``, no bias: both cancel in
+    the detrending by a running median over 21 intervals); a sample is removed when the
+    intervals on both sides of it (or its only interval, next to a gap or an end) exceed
+    ``k`` robust σ. A causal filter would need one sample of look-ahead for this.
+    """
+    use = np.ones(t_s.size, np.int8)
+    idx = np.flatnonzero((t_s >= t_g[0]) & (t_s <= t_g[-1]))
+    if idx.size < 30:
+        return use
+    G = np.column_stack([np.interp(t_s[idx], t_g, cum[:, a]) for a in range(3)])
+    r = quat_log(qmul(qconj(q_meas[idx[:-1]]), q_meas[idx[1:]])) - np.diff(G, axis=0) @ C_SG.T
+    dt = np.diff(t_s[idx])
+    known = dt <= 5.0 * np.median(dt)
+    e = r - median_filter(r, size=(21, 1), mode="mirror")
+    expected = np.sqrt(2.0 * star_sigma**2 + arw**2 * np.median(dt))
+    s = np.maximum(np.maximum(_robust_sigma(e[known]), 0.5 * expected), 1e-6)
+    bad = np.any(np.abs(e) > k * s, axis=1) & known
+    lb, lk = np.zeros(idx.size, bool), np.zeros(idx.size, bool)
+    rb, rk = np.zeros(idx.size, bool), np.zeros(idx.size, bool)
+    lb[1:], lk[1:], rb[:-1], rk[:-1] = bad, known, bad, known
+    flag = (lb & rb) | (lb & ~rk) | (rb & ~lk)
+    use[idx[flag]] = 0
+    return use
+
+
+def _qm2(q, prior):
+    """Per-element random-walk intensity (9,) of ``M`` from a scalar or a 3x3 density (per √s)."""
+    a = np.asarray(q, float)
+    if a.shape == ():
+        a = np.full((3, 3), float(a))
+    if a.shape != (3, 3) or not np.all(np.isfinite(a)) or np.any(a < 0):
+        raise ValueError(f"misalignment_process_noise: expected a number >= 0 or a 3x3 array of them (per √s), "
+                         f"got shape {a.shape}")
+    return np.ascontiguousarray((a * a).ravel())
+
+
+class CalibrationKalmanFilter:
+    """The calibration Kalman filter (see the module docstring). Settings only here.
+
+    Parameters
+    ----------
+    misalignment_process_noise : float or array_like (3, 3)
+        Random-walk density on each element of ``M`` (1/√s); 0: ``M`` constant.
+    prior_sigma_b, prior_sigma_M : float
+        1σ of the prior on ``b`` (rad/s, around 0) and on each element of ``M`` (around ``C_GS``).
+    gate_nis : float or None
+        Chi-square (3 dof) gate on the star innovations; None: no gate.
+    screen : bool
+        Pre-screen gross outliers (:func:`screen_star`).
+    history_dt : float
+        Spacing (s) of the recorded estimate history.
+    cov_dt_max : float
+        Longest time (s) without a covariance propagation (star gaps) and longest step.
+    jacobian_window_s, detect_window_s, shrink_k : float
+        The smoothed Jacobian rate (see the module docstring).
+    """
+
+    def __init__(self, *, misalignment_process_noise=0.0, prior_sigma_b=PRIOR_SIGMA_B,
+                 prior_sigma_M=PRIOR_SIGMA_M, gate_nis=GATE_NIS, screen=True, history_dt=1.0,
+                 cov_dt_max=1.0, jacobian_window_s=1.0, detect_window_s=10.0, shrink_k=4.0):
+        self.misalignment_process_noise = misalignment_process_noise
+        self.prior_sigma_b = prior_sigma_b
+        self.prior_sigma_M = prior_sigma_M
+        self.gate_nis = gate_nis
+        self.screen = screen
+        self.history_dt = history_dt
+        self.cov_dt_max = cov_dt_max
+        self.jacobian_window_s = jacobian_window_s
+        self.detect_window_s = detect_window_s
+        self.shrink_k = shrink_k
+
+    def _run(self, pre, noise, use):
+        t_g, raw, inc, cum, t_s, q_meas, C_GS = pre
+        Ns = t_s.size
+        C_SG = C_GS.T
+        t_mid = 0.5 * (t_g[1:] + t_g[:-1])
+        avg_w = _window_mean(t_g, cum, t_mid, self.jacobian_window_s)
+        avg_d = _window_mean(t_g, cum, t_mid, self.detect_window_s)
+        sig_d = np.sqrt((C_SG**2) @ _detect_noise(t_g, cum, noise.arw, self.detect_window_s) ** 2)
+        thr2 = (self.shrink_k * np.maximum(sig_d, RATE_FLOOR)) ** 2
+        R = np.maximum(noise.star_sigma, STAR_SIGMA_FLOOR) ** 2
+        b = np.zeros(3)
+        M = C_GS.copy()
+        P = np.zeros((15, 15))
+        P[3:6, 3:6] = np.eye(3) * self.prior_sigma_b**2
+        P[6:, 6:] = np.eye(9) * self.prior_sigma_M**2
+        out = {"q_pred": np.empty((Ns, 4)), "q_post": np.empty((Ns, 4)), "nu": np.empty((Ns, 3)),
+               "nis": np.empty(Ns), "status": np.empty(Ns, np.int8)}
+        span = max(float(t_g[-1] - t_g[0]), 0.0)
+        H = int(min(Ns, span / self.history_dt + 3)) + 2
+        hist_t, hist = np.empty(H), np.empty((H, _k.HIST_WIDTH))
+        gate = np.inf if self.gate_nis is None else float(self.gate_nis)
+        n_hist, n_reinit = _k.run_filter(
+            t_g, raw, inc, avg_w, avg_d, thr2, self.shrink_k**2, JACOBIAN_REL_FLOOR**2, t_s, q_meas, use, R,
+            noise.arw, noise.rrw,
+            _qm2(self.misalignment_process_noise, self.prior_sigma_M), gate, float(self.cov_dt_max),
+            float(self.history_dt), b, M, P, out["q_pred"], out["q_post"], out["nu"], out["nis"], out["status"],
+            hist_t, hist)
+        out.update(b=b, M=M, P=0.5 * (P + P.T), hist_t=hist_t[:n_hist], hist=hist[:n_hist], n_reinit=n_reinit,
+                   R=R)
+        return out
+
+    def fit(self, ds):
+        """Run the filter on the :class:`~orbcal.telemetry.dataset.Dataset` ``ds``; returns
+        self, with the :class:`CalibrationResult` in ``result_`` (and ``bias_G_``, ``M_``,
+        ``covariance_``)."""
+        t_g, raw, inc = _gyro_input(ds)
+        if t_g.size < 3:
+            raise DatasetError(f"{ds.source or 'dataset'}: fewer than 3 gyro samples")
+        t_s = np.ascontiguousarray(np.asarray(ds.star.t, float) - float(ds.star_latency_s))
+        q_meas = np.ascontiguousarray(np.asarray(ds.star.q_IS, float))
+        C_GS = np.asarray(ds.C_GS, float)
+        cum = _gyro_angle(t_g, raw, inc)
+        pre = (t_g, raw, inc, cum, t_s, q_meas, C_GS)
+        spec = ds.spec
+        if spec.star_sigma is not None and np.all(np.isfinite(spec.star_sigma)):  # noise-free data: floor 0
+            spec = replace(spec, star_sigma=np.maximum(np.asarray(spec.star_sigma, float), STAR_SIGMA_FLOOR))
+        noise = _spec_noise(replace(ds, spec=spec), t_g, raw, "increment" if inc else "rate", q_meas)
+        passes = 0
+        while True:
+            passes += 1
+            use = (screen_star(t_g, cum, t_s, q_meas, C_GS.T, noise.star_sigma, noise.arw) if self.screen
+                   else np.ones(t_s.size, np.int8))
+            res = self._run(pre, noise, use)
+            if passes >= 2 or not self._refine_noise(res, noise, t_s, q_meas, t_g, inc):
+                break
+        if np.sum(res["status"] == _k.STATUS_ACCEPTED) < 10:
+            raise DatasetError(f"{ds.source or 'dataset'}: fewer than 10 star samples accepted by the filter")
+        self.result_ = self._result(ds, res, noise, passes)
+        self.bias_G_, self.M_, self.covariance_ = self.result_.bias_G, self.result_.M, self.result_.covariance
+        return self
+
+    @staticmethod
+    def _refine_noise(res, noise, t_s, q_meas, t_g, inc):
+        """Estimated noise levels from the first pass's residuals (the batch's helpers);
+        True when they changed enough for a second pass."""
+        st = res["status"].copy()
+        st[st == _k.STATUS_SCREENED] = _k.STATUS_REJECTED
+        changed = False
+        dt_g = float(np.median(np.diff(t_g)))
+        if noise.source.get("star_sigma") == "estimated":
+            sig = _n.star_sigma_from_residuals(t_s, q_meas, res["q_pred"], res["q_post"], st, noise.arw, dt_g,
+                                               not inc)
+            if sig is not None and np.max(np.abs(sig / noise.star_sigma - 1)) > 0.02:
+                noise.star_sigma, changed = sig, True
+        if noise.source.get("gyro_rrw") == "estimated":
+            idx = np.flatnonzero(st >= 1)
+            span = float(t_s[idx[-1]] - t_s[idx[0]]) if idx.size > 1 else 0.0
+            rrw, q, sq = _n.rrw_from_residuals(t_s, q_meas, res["q_pred"], res["q_post"], st, noise.star_sigma,
+                                               noise.arw, span)
+            noise.source["gyro_rrw_fit"] = {"rrw_squared": q, "sigma": sq}
+            if rrw > 0:
+                noise.rrw, changed = rrw, True
+        return changed
+
+    def _result(self, ds, res, noise, passes):
+        P = res["P"]
+        cov = P[3:, 3:].copy()
+        sig = np.sqrt(np.diag(cov))
+        status = res["status"]
+        acc = status == _k.STATUS_ACCEPTED
+        n_gate = int(np.sum(status == _k.STATUS_REJECTED))
+        n_screen = int(np.sum(status == _k.STATUS_SCREENED))
+        n_rej = n_gate + n_screen
+        prior = np.array([self.prior_sigma_b] * 3 + [self.prior_sigma_M] * 9)
+        warnings = []
+        weak = [PARAMETER_NAMES[i] for i in range(12) if sig[i] > PRIOR_LIMITED * prior[i]]
+        if weak:
+            warnings.append(
+                "ekf: the data hardly determine " + ", ".join(weak) + f" (σ above {PRIOR_LIMITED:g} of the prior "
+                f"σ: {self.prior_sigma_b:g} rad/s for b, {self.prior_sigma_M:g} for M); their values and σ come "
+                "from the prior (rotate about every axis to observe M's columns)")
+        if n_rej:
+            warnings.append(f"ekf: {n_rej} star samples rejected as outliers ({n_screen} by the pre-screen, "
+                            f"{n_gate} by the NIS gate {self.gate_nis})")
+        if res["n_reinit"]:
+            warnings.append(f"ekf: the attitude was re-initialised {res['n_reinit']} times (long runs of rejected "
+                            "star samples)")
+        est = [k for k, v in noise.source.items() if v == "estimated"]
+        if est:
+            vals = {"gyro_arw": noise.arw, "gyro_rrw": noise.rrw, "star_sigma": noise.star_sigma.tolist()}
+            warnings.append("ekf: noise levels estimated from the data (" +
+                            ", ".join(f"{k}={vals[k]}" for k in est if k in vals) + ")")
+        nu = res["nu"][acc]
+        S_diag = res["R"]  # residual normalisation below uses R only (the innovation σ is larger)
+        nis_mean = float(np.mean(res["nis"][acc])) if acc.any() else float("nan")
+        if acc.sum() > 100 and not 0.5 < nis_mean / 3.0 < 2.0:
+            warnings.append(f"ekf: mean NIS {nis_mean:.2f} (expected 3): the noise levels do not fit the data")
+        h = res["hist"]
+        hist = {"t": res["hist_t"], "bias_G": h[:, 0:3], "M": h[:, 3:12].reshape(-1, 3, 3),
+                "bias_sigma": h[:, 12:15], "M_sigma": h[:, 15:24].reshape(-1, 3, 3)}
+        data = ds.data_summary()
+        data["rejected_star_samples"] = int(data["rejected_star_samples"]) + n_rej
+        nan3 = [float("nan")] * 3
+        diag = {
+            "history": hist, "rejected_star_samples": n_rej, "screened_star_samples": n_screen,
+            "gated_star_samples": n_gate, "used_star_samples": int(acc.sum()),
+            "reinitialisations": int(res["n_reinit"]), "nis_mean": nis_mean,
+            "residual_rms_rad": np.sqrt(np.mean(nu**2, axis=0)).tolist() if acc.any() else nan3,
+            "residual_rms_over_star_sigma": (np.sqrt(np.mean(nu**2, axis=0) / S_diag)).tolist() if acc.any() else nan3,
+            "noise": noise.as_dict(), "passes": passes,
+            "prior": {"sigma_b": self.prior_sigma_b, "sigma_M": self.prior_sigma_M},
+            "misalignment_process_noise": np.asarray(self.misalignment_process_noise, float).tolist(),
+            "attitude_sigma_rad": np.sqrt(np.diag(P)[:3]).tolist(), "data": data,
+        }
+        return CalibrationResult("ekf", res["b"].copy(), res["M"].copy(), cov, ds.C_GS, warnings=warnings,
+                                 diagnostics=diag)
+
+
+def calibrate_ekf(ds, *, misalignment_process_noise=0.0, **settings) -> dict[str, CalibrationResult]:
+    """``{"ekf": result}``: the calibration Kalman filter's final estimate of ``ds`` (see
+    :class:`CalibrationKalmanFilter` for ``settings``)."""
+    f = CalibrationKalmanFilter(misalignment_process_noise=misalignment_process_noise, **settings)
+    return {"ekf": f.fit(ds).result_}
