@@ -189,12 +189,12 @@ def test_increment_gyro_gap_warned(tmp_path):
     gyro = replace_line(gyro, 5, "0.3,1e-4,0,0,0")
     d = read_dataset(make(tmp_path, gyro=gyro))
     assert d.rejected_gyro_samples == 1
-    assert d.warnings == ("gyro.csv: 1 increment row(s) follow dropped rows: they restart the series "
-                          "(their increments and the dropped intervals' are not used)",)
-    # the rates never span the gap: every interval's rate is the true 1e-3 rad/s
+    assert d.warnings == ("gyro.csv: 1 increment row(s) follow dropped rows: their intervals are bridged "
+                          "by interpolating the neighbouring rates",)
+    # the gap is bridged, not read as half the rate: every interval's rate is the true 1e-3 rad/s
     t_mid, omega = d.gyro.rates()
     assert np.allclose(omega[:, 0], 1e-3, rtol=1e-9)
-    assert len(t_mid) == 10 - 2  # 10 intervals, less the dropped one and the restart
+    assert len(t_mid) == len(d.gyro.t) - 1
 
 
 def test_float32_parquet_columns(tmp_path):

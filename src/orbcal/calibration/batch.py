@@ -50,7 +50,7 @@ def _gyro_input(ds):
     t = np.asarray(g.t, float)
     if g.kind == "rate":
         return t, np.asarray(g.omega_G, float), "rate"
-    return t, np.asarray(g.dtheta_G, float)[1:] / np.diff(t)[:, None], "increment"
+    return t, np.asarray(g.interval_rates(), float), "increment"
 
 
 def _apply3(A, X):

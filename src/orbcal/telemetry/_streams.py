@@ -123,8 +123,8 @@ def gyro_stream(tab: RawTable) -> tuple[GyroStream, int, list[str]]:
     gaps = int(np.count_nonzero(restart))
     if gaps:
         warnings.append(
-            f"{tab.name}: {gaps} increment row(s) follow dropped rows: they restart the series "
-            "(their increments and the dropped intervals' are not used)"
+            f"{tab.name}: {gaps} increment row(s) follow dropped rows: their intervals are bridged "
+            "by interpolating the neighbouring rates"
         )
         return GyroStream(t=t, dtheta_G=x, restart=restart), rejected, warnings
     return GyroStream(t=t, dtheta_G=x), rejected, warnings

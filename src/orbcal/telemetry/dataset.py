@@ -28,9 +28,9 @@ class GyroStream:
         Rotation vector over ``(t[k-1], t[k]]`` (rad), for an integrating gyro; row 0 only
         starts the series (its value is not used).
     restart : ndarray of bool, shape (N,), or None
-        For increments: True where a row only restarts the series because the row before it
-        in the file was dropped (its increment covers an interval that does not begin at
-        ``t[k-1]``, so it is not used). None: no gaps.
+        For increments: True where the row before it in the file was dropped, so that its
+        increment covers an interval that does not begin at ``t[k-1]``: its value is not
+        used, the interval is bridged (:meth:`interval_rates`). None: no gaps.
     """
 
     t: np.ndarray
@@ -43,19 +43,27 @@ class GyroStream:
         """``"rate"`` or ``"increment"``."""
         return "rate" if self.omega_G is not None else "increment"
 
+    def interval_rates(self):
+        """For increments: the mean rate ``dθ/Δt`` of each interval ``(t[k-1], t[k]]``,
+        shape (N-1, 3). An interval that ends at a restart row (its start was dropped from
+        the file) is filled by linear interpolation in time of the neighbouring intervals'
+        rates, as a gyro dropout is bridged onboard."""
+        dt = np.diff(self.t)
+        w = self.dtheta_G[1:] / dt[:, None]
+        if self.restart is not None and np.any(self.restart[1:]):
+            bad = np.asarray(self.restart, bool)[1:]
+            t_mid = 0.5 * (self.t[1:] + self.t[:-1])
+            w = w.copy()
+            for i in range(3):
+                w[bad, i] = np.interp(t_mid[bad], t_mid[~bad], w[~bad, i])
+        return w
+
     def rates(self):
         """Rates and their times: ``(t, omega_G)``. For increments, the mean rate of each
-        interval ``dtheta/dt`` tagged at the interval's middle (N-1 rows, fewer the rows
-        that only restart the series)."""
+        interval tagged at the interval's middle (N-1 rows, see :meth:`interval_rates`)."""
         if self.omega_G is not None:
             return self.t, self.omega_G
-        dt = np.diff(self.t)
-        t_mid = 0.5 * (self.t[1:] + self.t[:-1])
-        w = self.dtheta_G[1:] / dt[:, None]
-        if self.restart is not None:
-            use = ~np.asarray(self.restart, bool)[1:]
-            return t_mid[use], w[use]
-        return t_mid, w
+        return 0.5 * (self.t[1:] + self.t[:-1]), self.interval_rates()
 
 
 @dataclass(frozen=True)
