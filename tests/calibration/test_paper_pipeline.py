@@ -159,3 +159,21 @@ def test_closed_loop_paper_scenario_meets_the_targets(seed, paper_params, tmp_pa
     tr = ds.truth
     _check_targets(r, b=tr.gyro_bias, dK=tr.scale_factor_error, dPsi=tr.misalignment)
     assert r.diagnostics["bias_process"]["kind"] == "gm"
+
+
+def test_increment_gyro_with_dropped_rows():
+    """Rows dropped from an integrating gyro's file: the reader marks the row after each
+    drop as a restart and its interval is bridged; the calibration is unaffected."""
+    ds = paper_dataset(24, output="increment")
+    g = ds.gyro
+    drop = np.zeros(len(g.t), bool)
+    drop[[1000, 1001, 20000, 41234]] = True
+    keep = ~drop
+    restart = np.zeros(len(g.t), bool)
+    restart[np.flatnonzero(drop) + 1] = True
+    gyro = dataclasses.replace(g, t=g.t[keep], dtheta_G=g.dtheta_G[keep], restart=restart[keep])
+    r = calibrate_paper(dataclasses.replace(ds, gyro=gyro))["paper"]
+    _check_targets(r)
+    # two of the drops are inside turns: unbridged they would shift δK_y, δK_z by ~1.4σ
+    full = calibrate_paper(ds)["paper"]
+    assert np.all(np.abs(r.scale_factor_error - full.scale_factor_error) < 0.1 * r.scale_factor_error_sigma)

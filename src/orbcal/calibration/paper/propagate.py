@@ -30,7 +30,8 @@ def gyro_increments(gyro):
     t = np.asarray(gyro.t, float)
     phi = np.zeros((len(t), 3))
     if gyro.kind == "increment":
-        phi[1:] = np.asarray(gyro.dtheta_G, float)[1:]
+        # an interval whose first row was dropped from the file is bridged (GyroStream.interval_rates)
+        phi[1:] = np.asarray(gyro.interval_rates(), float) * np.diff(t)[:, None]
     else:
         w = np.asarray(gyro.omega_G, float)
         dt = np.diff(t)[:, None]
