@@ -391,11 +391,14 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
         Spacing (s) of the recorded history.
     b, M, P : ndarray, shapes (3,), (3, 3), (15, 15)
         In: the prior (``P``'s attitude block is replaced at the first sample); out: the
-        final estimate and covariance.
+        final estimate and covariance. After a run of rejected samples the attitude is
+        restarted from the measurement; if fewer than 100 samples had been accepted since
+        the last start (which was then suspect), the parameters go back to the prior too.
     q_pred, q_post, nu_out, nis_out, status : outputs, shapes (Ns, 4), (Ns, 4), (Ns, 3), (Ns,), (Ns,)
         Attitude before and after each update, innovation (rad, S), NIS, sample status.
     hist_t, hist : outputs, shapes (H,), (H, 24)
-        History at ``hist_dt`` spacing and at the end: ``b, vec M, σ_b, σ_M``.
+        History from the first sample (the prior) at ``hist_dt`` spacing and at the end:
+        ``b, vec M, σ_b, σ_M``.
 
     Returns
     -------
@@ -424,6 +427,7 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
     dx, pd = np.zeros(15), np.zeros(12)
     for k in range(3):
         Att[k, k] = 1.0
+    b0, M0, P0 = b.copy(), M.copy(), P.copy()
     _set_params(M, Minv, GG)
     _restart_attitude(P, R)
     _param_variances(P, pd)
@@ -436,9 +440,12 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
     tc = t_s[j]
     arw2, rrw2 = arw * arw, rrw * rrw
     dT = 0.0
-    n_hist, n_reinit, accepted_since_init, consec_rej = 0, 0, 0, 0
+    n_reinit, accepted_since_init, consec_rej = 0, 0, 0
     t_hist0 = t_s[j]
-    t_next = t_hist0
+    t_next = t_hist0 + hist_dt
+    hist_t[0] = t_hist0
+    _record(hist, 0, b, M, P)
+    n_hist = 1
     j_last = j
     for j in range(j_init + 1, Ns):
         ts = t_s[j]
@@ -486,7 +493,13 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
                     status[j_init] = STATUS_REJECTED
                 else:
                     n_reinit += 1
+                if accepted_since_init < 100:  # the last start was bad: back to the prior
+                    b[:] = b0
+                    M[:, :] = M0
+                    P[:, :] = P0
+                    _set_params(M, Minv, GG)
                 _restart_attitude(P, R)
+                _param_variances(P, pd)
                 q[:] = q_meas[j]
                 q_post[j, :] = q
                 status[j] = STATUS_INIT
@@ -512,7 +525,7 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
             _record(hist, n_hist, b, M, P)
             n_hist += 1
             t_next = t_hist0 + hist_dt * (math.floor((ts - t_hist0) / hist_dt + 1e-9) + 1.0)
-    if n_hist == 0 or hist_t[n_hist - 1] < t_s[j_last]:
+    if hist_t[n_hist - 1] < t_s[j_last]:
         hist_t[n_hist] = t_s[j_last]
         _record(hist, n_hist, b, M, P)
         n_hist += 1

@@ -301,7 +301,7 @@ class CalibrationKalmanFilter:
         data["rejected_star_samples"] = int(data["rejected_star_samples"]) + n_rej
         nan3 = [float("nan")] * 3
         diag = {
-            "history": hist, "rejected_star_samples": n_rej, "screened_star_samples": n_screen,
+            "history": hist, "star_status": status, "rejected_star_samples": n_rej, "screened_star_samples": n_screen,
             "gated_star_samples": n_gate, "used_star_samples": int(acc.sum()),
             "reinitialisations": int(res["n_reinit"]), "nis_mean": nis_mean,
             "residual_rms_rad": np.sqrt(np.mean(nu**2, axis=0)).tolist() if acc.any() else nan3,
