@@ -80,16 +80,19 @@ def test_per_method_results_report_what_they_do_not_estimate():
     assert np.max(np.abs(eb)) < 1e-9 and np.max(np.abs(ek)) < 1e-7 and np.max(np.abs(ep)) < 1e-8
 
 
-@pytest.mark.parametrize("variant", ["tilted", "increment", "no_spec"])
-def test_robust_to_mountings_gyro_kind_and_missing_specs(variant):
+@pytest.mark.parametrize("variant", ["tilted", "increment", "no_spec", "slow_sensors", "fast_sensors"])
+def test_robust_to_mountings_gyro_kind_rates_and_missing_specs(variant):
     kw = {
         "tilted": dict(q_BG=(np.cos(0.3), 0.0, 0.6 * np.sin(0.3), 0.8 * np.sin(0.3)),
                        q_BS=(np.cos(np.pi / 8), np.sin(np.pi / 8), 0.0, 0.0)),
         "increment": dict(output="increment"),
         "no_spec": dict(state_spec=False),
+        "slow_sensors": dict(gyro_hz=1.0, star_hz=0.5),
+        "fast_sensors": dict(gyro_hz=100.0, star_hz=10.0),
     }[variant]
     res = calibrate_paper(paper_dataset(21, **kw))
     _check_targets(res["paper"])
+    assert res["paper"].diagnostics["rejected_star_samples"] == 0  # no false outliers
     if variant == "no_spec":
         n = res["paper"].diagnostics["noise"]
         assert n["source"] == {"gyro_arw": "estimated", "star_sigma": "estimated"}

@@ -3,10 +3,11 @@
 1. Gyro increments (:func:`~orbcal.calibration.paper.propagate.gyro_increments`) and the
    nominal mounting ``C_SG``.
 2. Star times corrected for the stated latency (``t − star_latency_s``).
-3. Star outliers: each star sample is compared with its ``±4`` neighbours carried to its
+3. Star outliers: each star sample is compared with its ``±2`` neighbours carried to its
    time by the gyro (:func:`~orbcal.calibration.paper.propagate.relative_gate_kernel`);
    a sample whose median disagreement exceeds ``n_sigma`` robust σ on any axis (and at least
-   10″) is rejected and counted.
+   10″) is rejected and counted. A second pass removes the drift found by an observer run
+   on the first pass's survivors, for the samples whose neighbours are one-sided.
 4. Noise levels: from ``Dataset.spec`` where stated, else estimated from the data
    (:mod:`orbcal.calibration.paper.noise`); both are kept in the diagnostics.
 5. A first pass of the observer (eq. 6, default gains) and the rest/motion segmentation it
@@ -92,7 +93,7 @@ class Prepared:
         }
 
 
-def _gate(t_s, q_IS, t_g, phi_S, gap_s, n_sigma, half=4):
+def _gate(t_s, q_IS, t_g, phi_S, gap_s, n_sigma, half=2):
     Q = propagate_at(t_g, phi_S, t_s)
     med = np.empty((len(t_s), 3))
     relative_gate_kernel(t_s, q_IS, Q, int(half), float(gap_s), med)
@@ -118,7 +119,14 @@ def prepare(ds, *, n_sigma_outlier=8.0, settling_time_s=DEFAULT_SETTLING_S, damp
         raise DatasetError("star: fewer than 10 star-tracker samples within the gyro's time span")
     t_s, q_IS = t_s[inside], q_IS[inside]
     gap_s = 3.0 * float(np.median(np.diff(t_s)))
+    # two passes: the raw gyro's drift does not cancel where the neighbours are one-sided
+    # (record ends, gap edges), so the second pass removes a first drift estimate
     rejected = _gate(t_s, q_IS, t_g, phi_S, gap_s, n_sigma_outlier)
+    K_A, K_D = design_observer_gains(settling_time_s, damping)
+    first = run_observer(t_g, phi_S, t_s[~rejected], q_IS[~rejected], K_A, K_D)
+    settled = t_g >= t_s[0] + 2.0 * settling_time_s
+    b0 = np.nanmedian(first.b_S[settled], axis=0) if settled.sum() > 10 else np.zeros(3)
+    rejected = _gate(t_s, q_IS, t_g, compensate(t_g, phi_S, np.eye(3), b_G=b0), gap_s, n_sigma_outlier)
     keep = ~rejected
     warnings = []
     if rejected.any():
@@ -150,7 +158,6 @@ def prepare(ds, *, n_sigma_outlier=8.0, settling_time_s=DEFAULT_SETTLING_S, damp
                     warnings=warnings)
     prep.bias_process = bias_process_from(ds)
     prep.bias_grid = BiasGrid.for_record(min(t_g[0], t_s[0]), max(t_g[-1], t_s[-1]), prep.bias_process)
-    K_A, K_D = design_observer_gains(settling_time_s, damping)
     prep.observer = run_observer(t_g, phi_S, t_s, q_IS, K_A, K_D)
     # the drift history for the segmentation, with the start transient replaced by the
     # first settled value (2 settling times after the observer starts)
