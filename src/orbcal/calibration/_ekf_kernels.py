@@ -74,21 +74,12 @@ def _corrected(Minv, raw, b, out):
 
 @jit
 def _jacobian_rate(Minv, b, avg_w, avg_d, thr2, k2, rel2, pd, out, tmp):
-    """The ``δM`` Jacobian's rate: the gyro's rate in S on the short window, projected on
-    the direction of the long one, each component that is not significant set to zero.
-
-    ``ω_W = M̂⁻¹(ω̄*_W − b̂)`` and ``ω_D = M̂⁻¹(ω̄*_D − b̂)`` (short and long windows);
-    ``ω̄ = ω_D (ω_D·ω_W)/|ω_D|²``: the magnitude follows the rotation profile, the
-    direction carries only the long window's noise (noise across the axis that enters the
-    Jacobian is correlated with the attitude innovations and would "inform" the
-    combinations of ``M``'s columns a rotation about one axis cannot tell apart). A
-    component is kept if ``ω_D,k² > k2 var(ω_D,k)``, the variance the parameters'
-    uncertainty gives it (``pd``: the variances of ``b`` and ``vec M``): ``var(ω_k) ≈
-    Σ_c (M̂⁻¹)_kc² (σ²_b,c + Σ_l σ²_M,cl ω_l²) + rel2 |ω|²`` (``rel2``, a relative floor for
-    the linearisation errors ``P`` does not hold), and shrunk by ``1 − thr2_k/ω_D,k²``
-    against the noise of the average (``_batch_rates``; 1e-6 in a slew) where that is
-    positive. The first test is all-or-nothing: a smooth factor would turn the Jacobian
-    away from the rotation axis by a few percent while ``M̂`` is still uncertain."""
+    """The ``δM`` Jacobian's rate (see ``ekf.py``): ``ω_W = M̂⁻¹(ω̄*_W − b̂)`` (short window)
+    projected on ``ω_D = M̂⁻¹(ω̄*_D − b̂)`` (long window), ``ω̄ = ω_D (ω_D·ω_W)/|ω_D|²``. A
+    component is kept only if ``ω_D,k² > k2 var(ω_D,k)``, the variance the parameters'
+    uncertainty gives it (``pd``, the variances of ``b``, ``vec M``): ``var(ω_k) ≈
+    Σ_c (M̂⁻¹)_kc² (σ²_b,c + Σ_l σ²_M,cl ω_l²) + rel2 |ω|²``, and if ``ω_D,k² > thr2_k`` (its
+    noise), then shrunk by ``1 − thr2_k/ω_D,k²`` (1e-6 in a slew)."""
     _corrected(Minv, avg_w, b, out)
     _corrected(Minv, avg_d, b, tmp)
     w0, w1, w2 = tmp[0] * tmp[0], tmp[1] * tmp[1], tmp[2] * tmp[2]
@@ -181,77 +172,52 @@ def _accumulate(w0, w1, wj, h, Minv, GG, arw2, Att, Atp, Aq, phi, C, A, T):
 
 
 @jit
-def _predict(P, Att, Atp, Aq, dT, wbar, rrw2, qM2, Minv, GG, T, U):
+def _predict(P, Att, Atp, Aq, dT, wbar, rrw2, qM2, Minv, GG, W, U):
     """``P ← Φ P Φᵀ + Q``, ``Φ = [[Att, Atp], [0, I]]``; the random walks of ``b`` (σ_u²) and
     of ``vec M`` (``qM2``, 9) with their coupling into ``δθ`` to first order in the
-    interval's rotation (``wbar`` its mean Jacobian rate)."""
-    n = 15
-    # T = Φ_θ: P (the new θ rows)
-    for c in range(n):
-        acc0 = 0.0
-        acc1 = 0.0
-        acc2 = 0.0
-        for k in range(3):
-            p = P[k, c]
-            acc0 += Att[0, k] * p
-            acc1 += Att[1, k] * p
-            acc2 += Att[2, k] * p
-        for m in range(12):
-            p = P[3 + m, c]
-            acc0 += Atp[0, m] * p
-            acc1 += Atp[1, m] * p
-            acc2 += Atp[2, m] * p
-        T[0, c] = acc0
-        T[1, c] = acc1
-        T[2, c] = acc2
-    # U = (Φ P) Φ_θ:ᵀ (the new θ columns): rows θ of ΦP are T, the others are P's
-    for r in range(n):
-        for c in range(3):
-            acc = 0.0
+    interval's rotation (``wbar`` its mean Jacobian rate). Only the θ rows/columns change."""
+    for r in range(15):  # W = Φ P: the θ rows change
+        for c in range(15):
             if r < 3:
-                for k in range(3):
-                    acc += T[r, k] * Att[c, k]
+                acc = Att[r, 0] * P[0, c] + Att[r, 1] * P[1, c] + Att[r, 2] * P[2, c]
                 for m in range(12):
-                    acc += T[r, 3 + m] * Atp[c, m]
+                    acc += Atp[r, m] * P[3 + m, c]
+                W[r, c] = acc
             else:
-                for k in range(3):
-                    acc += P[r, k] * Att[c, k]
-                for m in range(12):
-                    acc += P[r, 3 + m] * Atp[c, m]
+                W[r, c] = P[r, c]
+    for r in range(15):  # U = W Φ_θ:ᵀ: the new θ columns
+        for c in range(3):
+            acc = W[r, 0] * Att[c, 0] + W[r, 1] * Att[c, 1] + W[r, 2] * Att[c, 2]
+            for m in range(12):
+                acc += W[r, 3 + m] * Atp[c, m]
             U[r, c] = acc
-    for r in range(n):
+    for r in range(15):
         for c in range(3):
             P[r, c] = U[r, c]
             P[c, r] = U[r, c]
     for r in range(3):
         for c in range(3):
             P[r, c] = 0.5 * (U[r, c] + U[c, r]) + Aq[r, c]
-    if rrw2 > 0.0:
-        q1 = rrw2 * dT
-        q2 = rrw2 * dT * dT / 2.0
-        q3 = rrw2 * dT * dT * dT / 3.0
+    if rrw2 > 0.0:  # δθ ≈ −M̂⁻¹ ∫ δb: Q_bb = σ_u² T, Q_θb = −M̂⁻¹ σ_u² T²/2, Q_θθ += M̂⁻¹M̂⁻ᵀ σ_u² T³/3
+        q2, q3 = rrw2 * dT * dT / 2.0, rrw2 * dT * dT * dT / 3.0
         for r in range(3):
-            P[3 + r, 3 + r] += q1
+            P[3 + r, 3 + r] += rrw2 * dT
             for c in range(3):
-                # δθ ≈ −M̂⁻¹ ∫ δb: Q_θb = −M̂⁻¹ q2, Q_θθ += M̂⁻¹M̂⁻ᵀ q3
                 P[r, 3 + c] -= Minv[r, c] * q2
                 P[3 + c, r] -= Minv[r, c] * q2
                 P[r, c] += GG[r, c] * q3
-    for c in range(3):
-        for k in range(3):
-            m = 3 * c + k
-            q = qM2[m]
-            if q > 0.0:
-                P[6 + m, 6 + m] += q * dT
-                # δθ ≈ −M̂⁻¹ ∫ δM ω̄: B[r, m] = −M̂⁻¹[r, c] ω̄_k
-                q2 = q * dT * dT / 2.0
-                q3 = q * dT * dT * dT / 3.0 * wbar[k] * wbar[k]
-                for r in range(3):
-                    v = -Minv[r, c] * wbar[k] * q2
-                    P[r, 6 + m] += v
-                    P[6 + m, r] += v
-                    for s in range(3):
-                        P[r, s] += Minv[r, c] * Minv[s, c] * q3
+    for m in range(9):  # δθ ≈ −M̂⁻¹ ∫ δM ω̄: B[r, m] = −M̂⁻¹[r, c] ω̄_k for m = 3c + k
+        q = qM2[m]
+        if q > 0.0:
+            c, k = m // 3, m % 3
+            P[6 + m, 6 + m] += q * dT
+            q2, q3 = q * dT * dT / 2.0, q * dT * dT * dT / 3.0 * wbar[k] * wbar[k]
+            for r in range(3):
+                v = -Minv[r, c] * wbar[k] * q2
+                P[r, 6 + m] += v
+                P[6 + m, r] += v
+                for s2 in range(3):
+                    P[r, s2] += Minv[r, c] * Minv[s2, c] * q3
 
 
 @jit
@@ -314,12 +280,12 @@ def _restart_attitude(P, R):
 
 
 @jit
-def _flush(P, Att, Atp, Aq, dT, wsum, rrw2, qM2, Minv, GG, pd, T, U, wbar):
+def _flush(P, Att, Atp, Aq, dT, wsum, rrw2, qM2, Minv, GG, pd, W, U, wbar):
     """Propagate the covariance over the accumulated interval and restart the accumulation."""
     for k in range(3):
         wbar[k] = wsum[k] / dT
         wsum[k] = 0.0
-    _predict(P, Att, Atp, Aq, dT, wbar, rrw2, qM2, Minv, GG, T, U)
+    _predict(P, Att, Atp, Aq, dT, wbar, rrw2, qM2, Minv, GG, W, U)
     _param_variances(P, pd)
     for r in range(3):
         for c in range(3):
@@ -360,52 +326,38 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
 
     Parameters
     ----------
-    t_g : ndarray, shape (Ng,)
+    t_g : ndarray (Ng,)
         Gyro times (s), strictly increasing.
-    raw : ndarray, shape (Ng, 3) or (Ng−1, 3)
-        Measured rate ``ω*_G`` (rad/s): at ``t_g`` (rate gyro, linear in between), or the
-        mean rate of each interval ``(t_g[i], t_g[i+1]]`` (``increments``).
-    increments : bool
-        Which of the two ``raw`` is.
-    avg_w, avg_d : ndarray, shape (Ng−1, 3)
-        ``ω*_G`` averaged over the Jacobian and the detection windows, per interval (rad/s).
-    thr2, k2, rel2 : ndarray, shape (3,), float, float
-        Squared significance threshold of the detection-window rate in S ((rad/s)²) from
-        its noise; the squared factor on its variance from the parameters' uncertainty;
-        the squared relative floor of that σ (per unit of the rate's magnitude).
-    t_s, q_meas : ndarray, shape (Ns,), (Ns, 4)
-        Star times (s, latency removed) and measured ``q_IS``.
-    use : ndarray, shape (Ns,), int8
-        0: skip the sample (pre-screened outlier; status ``STATUS_SCREENED``).
-    R : ndarray, shape (3,)
+    raw : ndarray (Ng, 3) or (Ng−1, 3)
+        ``ω*_G`` (rad/s) at ``t_g`` (rate gyro, linear in between) or, with ``increments``,
+        the mean rate of each interval ``(t_g[i], t_g[i+1]]``.
+    avg_w, avg_d : ndarray (Ng−1, 3)
+        ``ω*_G`` averaged over the short and the long window, per interval (rad/s).
+    thr2, k2, rel2 : ndarray (3,), float, float
+        The Jacobian rate's significance tests (:func:`_jacobian_rate`).
+    t_s, q_meas, use : ndarray (Ns,), (Ns, 4), (Ns,) int8
+        Star times (s, latency removed), measured ``q_IS``; ``use = 0``: skip (pre-screened).
+    R : ndarray (3,)
         Star noise variances about S x, y, z (rad²).
-    arw, rrw : float
-        σ_v (rad/√s), σ_u (rad/s^1.5).
-    qM2 : ndarray, shape (9,)
-        Random-walk intensity of each element of ``M`` (row-major, 1/s).
-    gate : float
-        NIS threshold (chi-square, 3 dof); ``inf`` disables.
-    dt_cov : float
-        Longest interval (s) between covariance propagations (and longest integration step).
-    hist_dt : float
-        Spacing (s) of the recorded history.
-    b, M, P : ndarray, shapes (3,), (3, 3), (15, 15)
-        In: the prior (``P``'s attitude block is replaced at the first sample); out: the
-        final estimate and covariance. After a run of rejected samples the attitude is
-        restarted from the measurement; if fewer than 100 samples had been accepted since
-        the last start (which was then suspect), the parameters go back to the prior too.
-    q_pred, q_post, nu_out, nis_out, status : outputs, shapes (Ns, 4), (Ns, 4), (Ns, 3), (Ns,), (Ns,)
+    arw, rrw, qM2 : float, float, ndarray (9,)
+        σ_v (rad/√s), σ_u (rad/s^1.5), random-walk intensity of each element of ``M`` (1/s).
+    gate, dt_cov, hist_dt : float
+        NIS threshold (χ², 3 dof; ``inf``: none); longest step and longest interval without
+        a covariance propagation (s); spacing of the history (s).
+    b, M, P : ndarray (3,), (3, 3), (15, 15)
+        In: the prior (``P``'s attitude block is set at the first sample); out: the final
+        estimate and covariance. After a run of rejected samples the attitude restarts from
+        the measurement, and the parameters from the prior if fewer than 100 samples had
+        been accepted since the last start (which was then suspect).
+    q_pred, q_post, nu_out, nis_out, status : outputs (Ns, 4), (Ns, 4), (Ns, 3), (Ns,), (Ns,)
         Attitude before and after each update, innovation (rad, S), NIS, sample status.
-    hist_t, hist : outputs, shapes (H,), (H, 24)
-        History from the first sample (the prior) at ``hist_dt`` spacing and at the end:
-        ``b, vec M, σ_b, σ_M``.
+    hist_t, hist : outputs (H,), (H, 24)
+        ``b, vec M, σ_b, σ_M`` at the first sample (the prior), every ``hist_dt`` and at the end.
 
     Returns
     -------
-    n_hist : int
-        Rows of ``hist`` written.
-    n_reinit : int
-        Attitude re-initialisations after the first (the filter had lost the attitude).
+    n_hist, n_reinit : int
+        Rows of ``hist`` written; attitude re-initialisations after the first.
     """
     Ng, Ns, H = t_g.shape[0], t_s.shape[0], hist_t.shape[0]
     for j in range(Ns):
@@ -421,7 +373,7 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
         return 0, 0
     Minv, GG, Att, Aq = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3))
     C, A, T3 = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3))
-    Atp, T = np.zeros((3, 12)), np.zeros((3, 15))
+    Atp, W = np.zeros((3, 12)), np.zeros((15, 15))
     U, K, L, Z = np.zeros((15, 3)), np.zeros((15, 3)), np.zeros((15, 3)), np.zeros((15, 3))
     v = np.zeros((10, 3))  # phi, nu, rc, re, wc, we, wj, tmp, wsum, wbar
     dx, pd = np.zeros(15), np.zeros(12)
@@ -469,10 +421,10 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
             if tc >= t_g[i + 1] and i < Ng - 2:
                 i += 1
             if dT >= dt_cov and tc < ts:  # a long gap: propagate the covariance on the way
-                _flush(P, Att, Atp, Aq, dT, v[8], rrw2, qM2, Minv, GG, pd, T, U, v[9])
+                _flush(P, Att, Atp, Aq, dT, v[8], rrw2, qM2, Minv, GG, pd, W, U, v[9])
                 dT = 0.0
         if dT > 0.0:
-            _flush(P, Att, Atp, Aq, dT, v[8], rrw2, qM2, Minv, GG, pd, T, U, v[9])
+            _flush(P, Att, Atp, Aq, dT, v[8], rrw2, qM2, Minv, GG, pd, W, U, v[9])
             dT = 0.0
         q_pred[j, :] = q
         q_post[j, :] = q

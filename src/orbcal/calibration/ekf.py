@@ -119,7 +119,7 @@ def screen_star(t_g, cum, t_s, q_meas, C_SG, star_sigma, arw, k=SCREEN_K):
     r = quat_log(qmul(qconj(q_meas[idx[:-1]]), q_meas[idx[1:]])) - np.diff(G, axis=0) @ C_SG.T
     dt = np.diff(t_s[idx])
     known = dt <= 5.0 * np.median(dt)
-    e = r - median_filter(r, size=(21, 1), mode="mirror")
+    e = r - np.column_stack([median_filter(r[:, a], size=21, mode="mirror") for a in range(3)])
     expected = np.sqrt(2.0 * star_sigma**2 + arw**2 * np.median(dt))
     s = np.maximum(np.maximum(_robust_sigma(e[known]), 0.5 * expected), 1e-6)
     bad = np.any(np.abs(e) > k * s, axis=1) & known
