@@ -180,3 +180,31 @@ def test_increment_gyro_with_dropped_rows():
     # two of the drops are inside turns: unbridged they would shift δK_y, δK_z by ~1.4σ
     full = calibrate_paper(ds)["paper"]
     assert np.all(np.abs(r.scale_factor_error - full.scale_factor_error) < 0.1 * r.scale_factor_error_sigma)
+
+
+def test_what_the_data_cannot_determine_is_said_so():
+    # turns about x only: δK_y, δK_z and columns y, z of δΨ undetermined
+    from _paper_scenarios import paper_manoeuvres
+
+    from orbcal.guidance.segments import Manoeuvre
+    from orbcal.units import DEG
+
+    r = calibrate_paper(paper_dataset(6, manoeuvres=paper_manoeuvres(axes=((1, 0, 0),))))["paper"]
+    assert np.allclose(r.scale_factor_error_sigma[1:], 0.1) and np.all(r.scale_factor_error[1:] == 0)
+    assert np.allclose(r.misalignment_sigma[:, 1:][~np.eye(3, dtype=bool)[:, 1:]], 0.1)
+    assert abs(r.scale_factor_error[0] - DK[0]) < 3 * r.scale_factor_error_sigma[0]
+    assert np.all(np.abs(r.misalignment[1:, 0] - DPSI[1:, 0]) < 3 * r.misalignment_sigma[1:, 0])
+    assert sum("not determined" in w for w in r.warnings) == 4
+    assert np.all(np.abs(r.bias_G - B_G) < 3 * r.bias_sigma)
+    # holds only: the bias, nothing of M
+    r = calibrate_paper(paper_dataset(6, manoeuvres=[Manoeuvre("hold", duration=1800.0)]))["paper"]
+    assert np.all(np.abs(r.bias_G - B_G) < 3 * r.bias_sigma) and np.all(r.bias_sigma < 2e-6)
+    assert np.all(r.E_sigma > 0.05)
+    # a constant-rate spin: bias and scale factor confounded; the σ says so
+    spin = [Manoeuvre("rotate", axis_B=(0, 0, 1), angle=40 * np.pi, rate_max=0.5 * DEG, accel=0.05 * DEG)]
+    r = calibrate_paper(paper_dataset(6, manoeuvres=spin))["paper"]
+    assert np.all(np.abs(r.bias_G - B_G) < 3 * r.bias_sigma) and np.all(r.bias_sigma > 1e-4)
+    assert any("no rest" in w for w in r.warnings)
+    # too short for anything
+    r = calibrate_paper(paper_dataset(6, manoeuvres=[Manoeuvre("hold", duration=30.0)]))["paper"]
+    assert np.all(r.bias_sigma >= 1e-2) and np.all(r.E_sigma > 0.05)

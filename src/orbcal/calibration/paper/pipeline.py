@@ -12,7 +12,8 @@
    record instead of the rest only (short holds leave little rest after the settling), and
    over the same span as the dataset's mean bias. 2-3 are repeated with this drift. An
    error ``ΔE`` of the calibration enters the drift as ``−ΔE ω̄`` (``ω̄`` the mean rate,
-   zero for ± turns) and is in its covariance. Skipped when part of ``E`` is undetermined.
+   zero for ± turns) and is in its covariance; the pass is kept if its σ is the smaller
+   (an undetermined part of ``E`` with a mean rate about it makes it the larger).
 
 The combined result ``"paper"`` takes ``b`` from the observer, ``δK`` from the scale-factor
 method and ``δΨ`` from the geometric method. Its covariance keeps each method's own
@@ -56,7 +57,8 @@ def _assemble(obs, sf, geo, prep):
     """
     d_o, d_s, d_g = obs.diagnostics, sf.diagnostics, geo.diagnostics
     b = obs.bias_G
-    P_b = d_o.get("cov_b_white", obs.covariance[:3, :3])
+    P_b = d_o.get("cov_b_white")
+    P_b = obs.covariance[:3, :3] if P_b is None else P_b
     E = geo.E.copy()
     E[np.diag_indices(3)] = -sf.scale_factor_error
     J_K = -d_s.get("jac_dK_b", np.zeros((3, 3)))  # E_jj = −δK_j
@@ -141,7 +143,7 @@ def calibrate_paper(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAULT_D
         # whole record (background mode), then the scale factor and misalignment with it
         _, E, cov = _assemble(obs, sf, geo, prep)
         obs_bg = zero_drift_observer(ds, E=E, cov_E=cov[3:, 3:], **obs_kw)
-        if obs_bg.diagnostics["steady_mode"] == "compensated":
+        if np.trace(obs_bg.covariance[:3, :3]) < np.trace(obs.covariance[:3, :3]):
             obs = obs_bg
             b, P_b = obs.bias_G, obs.covariance[:3, :3]
             sf, geo = scale_and_geometric(b, P_b, dK, dPsi)
@@ -158,6 +160,8 @@ def calibrate_paper(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAULT_D
         "passes": int(passes), "accumulated_bias": acc.bias_G, "accumulated_bias_sigma": acc.bias_sigma,
     })
     warnings = _method_warnings(obs, sf, geo)
+    if obs is not obs_rest:  # what the raw-gyro pass found about the rest (or its absence)
+        warnings += [w for w in obs_rest.warnings if "no rest" in w and w not in warnings]
     dev = np.abs(acc.bias_G - b) / np.sqrt(acc.bias_sigma**2 + obs.bias_sigma**2)
     if np.all(np.isfinite(dev)) and np.any(dev > 4):
         warnings.append("the observer and accumulated-error drift estimates differ by more than 4σ "

@@ -26,7 +26,7 @@ is the whole record after the start transient, less the star gaps and their sett
 
 import numpy as np
 
-from orbcal.calibration.paper._result import build_result
+from orbcal.calibration.paper._result import LARGE_E_VAR, build_result
 from orbcal.calibration.paper.bias_process import functional_cov
 from orbcal.calibration.paper.prepare import DEFAULT_DAMPING, DEFAULT_SETTLING_S, prepare
 from orbcal.calibration.paper.propagate import compensate
@@ -128,11 +128,11 @@ def zero_drift_observer(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAU
         A calibration ``E = M C_SG − I`` to remove from the gyro first. With it the estimate
         is the drift in motion as well (the paper's background mode), and the steady part is
         the whole record after the start transient, without star gaps and their settling;
-        ``b_G = (I + E) C_GS Δω̂_S``. If ``E`` has undetermined elements (``cov_E`` ≥ 0.05²),
-        only rest is used, as without ``E``.
+        ``b_G = (I + E) C_GS Δω̂_S``.
     cov_E : ndarray (9, 9), optional
         Covariance of ``vec E``: an error ``ΔE`` biases the average by ``−ΔE ω̄`` (``ω̄`` the
-        mean rate over the steady part), which is added to the covariance.
+        mean rate over the steady part), which is added to the covariance. (Without ``E``
+        and without rest, the same term with ``E`` unknown, σ = 0.1, is added.)
     prep : Prepared, optional
         Shared preprocessing (:func:`~orbcal.calibration.paper.prepare.prepare`).
 
@@ -151,8 +151,6 @@ def zero_drift_observer(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAU
     C_GS = prep.C_GS
     A_GS = C_GS  # b_G = A_GS b_S
     compensated = E is not None
-    if compensated and cov_E is not None and np.any(np.diag(np.asarray(cov_E, float)) >= 0.05**2):
-        compensated = False
     if compensated:
         E = np.asarray(E, float)
         phi_S = compensate(prep.t_g, prep.phi_G, prep.C_SG, E=E)
@@ -185,7 +183,7 @@ def zero_drift_observer(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAU
         val, vec = np.linalg.eigh(cov_S)
         cov_S = (vec * np.maximum(val, prep.arw**2 / T)) @ vec.T
     # ∂b̂/∂vec E = −(I ⊗ ω̄ᵀ): the calibration error times the mean rate over the steady part
-    w_bar_G = A_GS @ _mean_rate(prep.t_g, phi_S, windows)
+    w_bar_G = A_GS @ (_mean_rate(prep.t_g, phi_S, windows) - np.nan_to_num(b_S))  # the true mean rate
     jac_b_E = -np.kron(np.eye(3), w_bar_G[None, :])
     if not np.all(np.isfinite(b_S)):
         b_G, cov_b = None, None
@@ -194,6 +192,8 @@ def zero_drift_observer(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAU
         b_G, cov_b = A_GS @ b_S, A_GS @ cov_S @ A_GS.T
         if compensated and cov_E is not None:
             cov_b = cov_b + jac_b_E @ np.asarray(cov_E, float) @ jac_b_E.T
+        elif mode == "background":  # the uncompensated E ω, with E unknown (σ = 0.1)
+            cov_b = cov_b + LARGE_E_VAR * jac_b_E @ jac_b_E.T
     # the bias's own variation: the steady part's mean is not the record's mean
     w_obs = prep.bias_grid.windows_mean(windows)
     W_b = np.einsum("ia,m->iam", np.eye(3), w_obs)
