@@ -131,7 +131,7 @@ def screen_star(t_g, cum, t_s, q_meas, C_SG, star_sigma, arw, k=SCREEN_K):
     return use
 
 
-def _qm2(q, prior):
+def _qm2(q):
     """Per-element random-walk intensity (9,) of ``M`` from a scalar or a 3x3 density (per √s)."""
     a = np.asarray(q, float)
     if a.shape == ():
@@ -201,7 +201,7 @@ class CalibrationKalmanFilter:
         n_hist, n_reinit = _k.run_filter(
             t_g, raw, inc, avg_w, avg_d, thr2, self.shrink_k**2, JACOBIAN_REL_FLOOR**2, t_s, q_meas, use, R,
             noise.arw, noise.rrw,
-            _qm2(self.misalignment_process_noise, self.prior_sigma_M), gate, float(self.cov_dt_max),
+            _qm2(self.misalignment_process_noise), gate, float(self.cov_dt_max),
             float(self.history_dt), b, M, P, out["q_pred"], out["q_post"], out["nu"], out["nis"], out["status"],
             hist_t, hist)
         out.update(b=b, M=M, P=0.5 * (P + P.T), hist_t=hist_t[:n_hist], hist=hist[:n_hist], n_reinit=n_reinit,
@@ -290,7 +290,6 @@ class CalibrationKalmanFilter:
             warnings.append("ekf: noise levels estimated from the data (" +
                             ", ".join(f"{k}={vals[k]}" for k in est if k in vals) + ")")
         nu = res["nu"][acc]
-        S_diag = res["R"]  # residual normalisation below uses R only (the innovation σ is larger)
         nis_mean = float(np.mean(res["nis"][acc])) if acc.any() else float("nan")
         if acc.sum() > 100 and not 0.5 < nis_mean / 3.0 < 2.0:
             warnings.append(f"ekf: mean NIS {nis_mean:.2f} (expected 3): the noise levels do not fit the data")
@@ -305,7 +304,7 @@ class CalibrationKalmanFilter:
             "gated_star_samples": n_gate, "used_star_samples": int(acc.sum()),
             "reinitialisations": int(res["n_reinit"]), "nis_mean": nis_mean,
             "residual_rms_rad": np.sqrt(np.mean(nu**2, axis=0)).tolist() if acc.any() else nan3,
-            "residual_rms_over_star_sigma": (np.sqrt(np.mean(nu**2, axis=0) / S_diag)).tolist() if acc.any() else nan3,
+            "residual_rms_over_star_sigma": np.sqrt(np.mean(nu**2, axis=0) / res["R"]).tolist() if acc.any() else nan3,
             "noise": noise.as_dict(), "passes": passes,
             "prior": {"sigma_b": self.prior_sigma_b, "sigma_M": self.prior_sigma_M},
             "misalignment_process_noise": np.asarray(self.misalignment_process_noise, float).tolist(),
