@@ -3,7 +3,7 @@
 Method names (the contract's): ``batch`` (the joint maximum-likelihood estimate, the
 default), ``paper`` (the seed paper's methods in its order; its steps also appear as
 ``observer``, ``accumulated``, ``scale_factor``, ``geometric``), ``ekf`` (the calibration
-Kalman filter, when available). Every method run appears under ``per_method``.
+Kalman filter: its estimate at the end of the data). Every method run appears under ``per_method``.
 """
 
 from collections.abc import Callable
@@ -28,7 +28,13 @@ def _paper(ds: Dataset) -> dict:
     return calibrate_paper(ds)
 
 
-METHODS: dict[str, Callable[[Dataset], dict]] = {"batch": _batch, "paper": _paper}
+def _ekf(ds: Dataset) -> dict:
+    from orbcal.calibration.ekf import calibrate_ekf
+
+    return calibrate_ekf(ds)
+
+
+METHODS: dict[str, Callable[[Dataset], dict]] = {"batch": _batch, "paper": _paper, "ekf": _ekf}
 
 
 def available_methods():
