@@ -208,3 +208,18 @@ def test_what_the_data_cannot_determine_is_said_so():
     # too short for anything
     r = calibrate_paper(paper_dataset(6, manoeuvres=[Manoeuvre("hold", duration=30.0)]))["paper"]
     assert np.all(r.bias_sigma >= 1e-2) and np.all(r.E_sigma > 0.05)
+
+
+def test_irregular_star_sampling_and_latency():
+    ds = paper_dataset(25, star_hz=20.0)
+    rng = np.random.default_rng(4)
+    keep = rng.random(len(ds.star.t)) < 0.25  # irregular, 5 Hz on average
+    star = dataclasses.replace(ds.star, t=ds.star.t[keep], q_IS=ds.star.q_IS[keep])
+    irregular = dataclasses.replace(ds, star=star)
+    r = calibrate_paper(irregular)["paper"]
+    _check_targets(r)
+    # a star tracker whose time tags are 0.15 s late, with the latency stated: the same result
+    late = dataclasses.replace(irregular, star=dataclasses.replace(star, t=star.t + 0.15), star_latency_s=0.15)
+    r2 = calibrate_paper(late)["paper"]
+    np.testing.assert_allclose(r2.bias_G, r.bias_G, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r2.M, r.M, rtol=0, atol=1e-9)

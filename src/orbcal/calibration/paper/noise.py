@@ -57,5 +57,8 @@ def estimate_star_sigma(t, q_IS, gap_s):
     dd = d[2:] - 2 * d[1:-1] + d[:-2]
     dt = np.diff(t)
     ok = (dt[2:] <= gap_s) & (dt[1:-1] <= gap_s) & (dt[:-2] <= gap_s)
+    even = ok & (np.abs(dt[2:] / dt[1:-1] - 1) < 0.1) & (np.abs(dt[:-2] / dt[1:-1] - 1) < 0.1)
+    if even.sum() >= 100:  # equal spacing: the motion cancels (irregular sampling)
+        ok = even
     s = _mad_sigma(dd[ok], 20.0)
     return np.asarray(s, float) if np.ndim(s) else np.full(3, np.nan)

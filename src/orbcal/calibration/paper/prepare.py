@@ -77,10 +77,10 @@ class Prepared:
     def star_dt(self) -> float:
         return float(np.median(np.diff(self.t_s)))
 
-    def star_gaps(self):
-        """``(K, 2)`` star-tracker gaps ``[t_before, t_after]`` longer than ``gap_s``."""
+    def star_gaps(self, min_s=0.0):
+        """``(K, 2)`` star-tracker gaps ``[t_before, t_after]`` longer than ``gap_s`` and ``min_s``."""
         d = np.diff(self.t_s)
-        i = np.flatnonzero(d > self.gap_s)
+        i = np.flatnonzero(d > max(self.gap_s, min_s))
         return np.stack([self.t_s[i], self.t_s[i + 1]], axis=1) if len(i) else np.zeros((0, 2))
 
     def base_diagnostics(self) -> dict:
@@ -118,7 +118,9 @@ def prepare(ds, *, n_sigma_outlier=8.0, settling_time_s=DEFAULT_SETTLING_S, damp
     if inside.sum() < 10:
         raise DatasetError("star: fewer than 10 star-tracker samples within the gyro's time span")
     t_s, q_IS = t_s[inside], q_IS[inside]
-    gap_s = 3.0 * float(np.median(np.diff(t_s)))
+    # a gap: longer than 3 median intervals and than 1 s (irregular sampling has many
+    # intervals of a few median ones; the local fits and the observer do not mind them)
+    gap_s = max(3.0 * float(np.median(np.diff(t_s))), 1.0)
     # two passes: the raw gyro's drift does not cancel where the neighbours are one-sided
     # (record ends, gap edges), so the second pass removes a first drift estimate
     rejected = _gate(t_s, q_IS, t_g, phi_S, gap_s, n_sigma_outlier)

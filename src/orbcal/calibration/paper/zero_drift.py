@@ -6,7 +6,8 @@ decayed. The steady part is therefore the union of the rest intervals of
 :mod:`~orbcal.calibration.paper.windows`, each without its first ``exclusion × T_s``
 seconds (``T_s`` the observer's 2 % settling time, ``exclusion`` = 2: the error envelope
 ``exp(−ζω_n t)`` falls by ``e⁻⁸``), without the first ``exclusion × T_s`` after the observer
-starts, and without star-tracker gaps and the ``exclusion × T_s`` after each. If the record
+starts, and without star-tracker gaps (longer than ``0.2 T_s``) and the ``exclusion × T_s``
+after each. If the record
 has no rest at all (background mode in continuous motion), the steady part is everything
 after the start transient, with a warning that ``E ω`` biases the result.
 
@@ -46,7 +47,7 @@ def steady_windows(prep, settling_time_s, exclusion=2.0):
     rest = rest[rest[:, 1] > rest[:, 0]]
     good = np.array([[t0, t1]]) if t1 > t0 else np.zeros((0, 2))
     # remove star gaps and the settling after each
-    for a, b in prep.star_gaps():
+    for a, b in prep.star_gaps(min_s=0.2 * settling_time_s):  # shorter ones barely disturb it
         good = intersect_intervals(good, np.array([[-np.inf, a], [b + t_ex, np.inf]]))
     return intersect_intervals(rest, good), intersect_intervals(good, good)
 
