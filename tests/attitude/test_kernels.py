@@ -166,3 +166,29 @@ def test_small_angle_branches_agree_relatively(a):
     ref = attitude_error(q_XR, q_XB)
     np.testing.assert_allclose(out, ref, rtol=1e-15, atol=0)
     np.testing.assert_allclose(out, phi, rtol=0, atol=4e-16)  # the product's rounding
+
+
+def test_dcm_exp_neg_is_the_transpose_of_the_rotation_matrix():
+    """exp(−[φ×]) = C(exp(φ))ᵀ, for small and large angles."""
+    from scipy.spatial.transform import Rotation
+
+    from orbcal.attitude.kernels import dcm_exp_neg_into
+
+    rng = np.random.default_rng(9)
+    for scale in (1e-9, 1e-5, 1e-3, 0.5, 3.0):
+        phi = rng.standard_normal(3) * scale
+        C = np.zeros((3, 3))
+        dcm_exp_neg_into(phi, C)
+        assert np.allclose(C, Rotation.from_rotvec(phi).as_matrix().T, rtol=0, atol=1e-15)
+
+
+def test_coning_increment_is_exact_for_a_constant_rate_and_second_order_otherwise():
+    from orbcal.attitude.kernels import coning_increment_into
+
+    w = np.array([0.1, -0.2, 0.3])
+    phi = np.zeros(3)
+    coning_increment_into(w, w, 0.5, phi)
+    assert np.allclose(phi, w * 0.5, rtol=0, atol=1e-17)
+    w0, w1 = np.array([0.3, 0.0, 0.0]), np.array([0.3, 0.2, 0.0])
+    coning_increment_into(w0, w1, 0.1, phi)
+    assert phi[2] == pytest.approx(0.1**2 / 12 * (0.3 * 0.2))  # the coning term, about z

@@ -13,6 +13,7 @@ from orbcal._jit import jit
 __all__ = [
     "qmul_into", "qconj_into", "qnormalize_inplace", "rotate_into", "rotate_inv_into",
     "dcm_into", "qexp_into", "qlog_into", "qerror_into", "qpropagate_inplace",
+    "dcm_exp_neg_into", "coning_increment_into",
 ]
 
 
@@ -159,3 +160,40 @@ def qpropagate_inplace(q, phi):
     q[1] /= n
     q[2] /= n
     q[3] /= n
+
+
+@jit
+def dcm_exp_neg_into(phi, C):
+    """``C = exp(−[φ×]) = I − s[φ×] + c[φ×]²`` (Rodrigues; ``s = sin a/a``, ``c = (1 − cos a)/a²``).
+
+    The DCM that carries a vector resolved in a frame to the same frame rotated by ``φ``:
+    the transition of an attitude error over a step with body rotation ``φ``.
+    """
+    a2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+    if a2 < 1e-8:
+        s = 1.0 - a2 / 6.0
+        c = 0.5 - a2 / 24.0
+    else:
+        a = math.sqrt(a2)
+        s = math.sin(a) / a
+        c = (1.0 - math.cos(a)) / a2
+    x, y, z = phi[0], phi[1], phi[2]
+    C[0, 0] = 1.0 + c * (x * x - a2)
+    C[1, 1] = 1.0 + c * (y * y - a2)
+    C[2, 2] = 1.0 + c * (z * z - a2)
+    C[0, 1] = s * z + c * x * y
+    C[1, 0] = -s * z + c * x * y
+    C[0, 2] = -s * y + c * x * z
+    C[2, 0] = s * y + c * x * z
+    C[1, 2] = s * x + c * y * z
+    C[2, 1] = -s * x + c * y * z
+
+
+@jit
+def coning_increment_into(w0, w1, h, phi):
+    """Rotation vector of a step of ``h`` with the rate linear from ``w0`` to ``w1``: the
+    trapezoid plus the coning term ``h²/12 w0 × w1`` (second order in ``h``)."""
+    hh = h * h / 12.0
+    phi[0] = 0.5 * (w0[0] + w1[0]) * h + hh * (w0[1] * w1[2] - w0[2] * w1[1])
+    phi[1] = 0.5 * (w0[1] + w1[1]) * h + hh * (w0[2] * w1[0] - w0[0] * w1[2])
+    phi[2] = 0.5 * (w0[2] + w1[2]) * h + hh * (w0[0] * w1[1] - w0[1] * w1[0])

@@ -19,7 +19,7 @@ in the Jacobian) may differ from the integrated ``ω̂`` (see ``batch.py``).
 import numpy as np
 
 from orbcal._jit import jit
-from orbcal.attitude.kernels import qerror_into, qpropagate_inplace
+from orbcal.attitude.kernels import coning_increment_into, qerror_into, qpropagate_inplace
 from orbcal.calibration import _batch_steps as _s
 
 __all__ = ["filter_pass", "STATUS_UNUSED", "STATUS_ACCEPTED", "STATUS_REJECTED", "STATUS_INIT"]
@@ -155,7 +155,7 @@ def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, use, j0, Minv, arw, rrw, R, gat
                 if cov:
                     _s.substep(wc, we, w_j[i], h, Minv, GG, arw2, Att, Atp, Aq, phi, C, A, T3, T12)
                 else:
-                    _s.step_rotation(wc, we, h, phi)
+                    coning_increment_into(wc, we, h, phi)
                 if estimate:
                     qpropagate_inplace(q, phi)
                 dT += h

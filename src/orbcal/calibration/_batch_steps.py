@@ -6,44 +6,11 @@ with ``H = [I 0]``, the attitude restart, and the self-consistency test of two s
 Equations in ``_batch_kernels``' docstring.
 """
 
-import math
 
 from orbcal._jit import jit
-from orbcal.attitude.kernels import qconj_into, qerror_into, qmul_into
+from orbcal.attitude.kernels import coning_increment_into, dcm_exp_neg_into, qconj_into, qerror_into, qmul_into
 
-__all__ = ["step_rotation", "substep", "predict", "update", "reinit", "pair_consistent"]
-
-
-@jit
-def rot_neg(phi, C):
-    """``C = exp(−[φ×])`` (Rodrigues)."""
-    a2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
-    a = math.sqrt(a2)
-    if a < 1e-4:
-        s = 1.0 - a2 / 6.0
-        c = 0.5 - a2 / 24.0
-    else:
-        s = math.sin(a) / a
-        c = (1.0 - math.cos(a)) / a2
-    x, y, z = phi[0], phi[1], phi[2]
-    # exp(−K) = I − s K + c K², K = [φ×], K² = φφᵀ − a² I
-    C[0, 0] = 1.0 + c * (x * x - a2)
-    C[1, 1] = 1.0 + c * (y * y - a2)
-    C[2, 2] = 1.0 + c * (z * z - a2)
-    C[0, 1] = s * z + c * x * y
-    C[1, 0] = -s * z + c * x * y
-    C[0, 2] = -s * y + c * x * z
-    C[2, 0] = s * y + c * x * z
-    C[1, 2] = s * x + c * y * z
-    C[2, 1] = -s * x + c * y * z
-
-
-@jit
-def step_rotation(w0, w1, h, phi):
-    """Rotation vector of a step with the rate linear from ``w0`` to ``w1`` (with coning)."""
-    phi[0] = 0.5 * (w0[0] + w1[0]) * h + h * h / 12.0 * (w0[1] * w1[2] - w0[2] * w1[1])
-    phi[1] = 0.5 * (w0[1] + w1[1]) * h + h * h / 12.0 * (w0[2] * w1[0] - w0[0] * w1[2])
-    phi[2] = 0.5 * (w0[2] + w1[2]) * h + h * h / 12.0 * (w0[0] * w1[1] - w0[1] * w1[0])
+__all__ = ["substep", "predict", "update", "reinit", "pair_consistent"]
 
 
 @jit
@@ -51,8 +18,8 @@ def substep(w0, w1, wj, h, Minv, GG, arw2, Att, Atp, Aq, phi, C, A, T3, T12):
     """Accumulate one gyro step of length ``h`` (rate ``w0`` → ``w1`` linearly, Jacobian
     rate ``wj``) into ``Att`` (3x3), ``Atp`` (3x12), ``Aq`` (3x3); the step's rotation
     vector (with the coning term ``h²/12 w0 × w1``) is left in ``phi``."""
-    step_rotation(w0, w1, h, phi)
-    rot_neg(phi, C)
+    coning_increment_into(w0, w1, h, phi)
+    dcm_exp_neg_into(phi, C)
     # A = −h (I − [φ×]/2) M⁻¹
     for r in range(3):
         for c in range(3):

@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from orbcal._jit import jit
-from orbcal.attitude.kernels import qerror_into, qpropagate_inplace
+from orbcal.attitude.kernels import coning_increment_into, dcm_exp_neg_into, qerror_into, qpropagate_inplace
 
 __all__ = ["run_filter", "inv3_into", "STATUS_UNUSED", "STATUS_ACCEPTED", "STATUS_REJECTED", "STATUS_SCREENED",
            "STATUS_INIT", "HIST_WIDTH"]
@@ -109,38 +109,12 @@ def _param_variances(P, pd):
 
 
 @jit
-def _rot_neg(phi, C):
-    """``C = exp(−[φ×]) = I − s[φ×] + c[φ×]²`` (Rodrigues)."""
-    a2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
-    if a2 < 1e-8:
-        s = 1.0 - a2 / 6.0
-        c = 0.5 - a2 / 24.0
-    else:
-        a = math.sqrt(a2)
-        s = math.sin(a) / a
-        c = (1.0 - math.cos(a)) / a2
-    x, y, z = phi[0], phi[1], phi[2]
-    C[0, 0] = 1.0 + c * (x * x - a2)
-    C[1, 1] = 1.0 + c * (y * y - a2)
-    C[2, 2] = 1.0 + c * (z * z - a2)
-    C[0, 1] = s * z + c * x * y
-    C[1, 0] = -s * z + c * x * y
-    C[0, 2] = -s * y + c * x * z
-    C[2, 0] = s * y + c * x * z
-    C[1, 2] = s * x + c * y * z
-    C[2, 1] = -s * x + c * y * z
-
-
-@jit
 def _accumulate(w0, w1, wj, h, Minv, GG, arw2, Att, Atp, Aq, phi, C, A, T):
     """One gyro step (rate ``w0`` → ``w1`` linearly over ``h``; Jacobian rate ``wj``) into
     the interval's ``Att`` (3x3), ``Atp`` (3x12), ``Aq`` (3x3); leaves the step's rotation
     vector (trapezoid plus the coning term ``h²/12 w0 × w1``) in ``phi``."""
-    hh = h * h / 12.0
-    phi[0] = 0.5 * (w0[0] + w1[0]) * h + hh * (w0[1] * w1[2] - w0[2] * w1[1])
-    phi[1] = 0.5 * (w0[1] + w1[1]) * h + hh * (w0[2] * w1[0] - w0[0] * w1[2])
-    phi[2] = 0.5 * (w0[2] + w1[2]) * h + hh * (w0[0] * w1[1] - w0[1] * w1[0])
-    _rot_neg(phi, C)
+    coning_increment_into(w0, w1, h, phi)
+    dcm_exp_neg_into(phi, C)
     # A = −h (I − [φ×]/2) M̂⁻¹ : ∫₀ʰ exp(−[ω×](h−s)) ds M̂⁻¹ to second order
     for c in range(3):
         m0, m1, m2 = Minv[0, c], Minv[1, c], Minv[2, c]

@@ -15,7 +15,7 @@ limits are checked at every step; then one RK4 step.
 import numpy as np
 
 from orbcal._jit import jit
-from orbcal.attitude.kernels import qerror_into, qmul_into, qpropagate_inplace, rotate_inv_into
+from orbcal.attitude.kernels import coning_increment_into, qerror_into, qmul_into, qpropagate_inplace, rotate_inv_into
 from orbcal.dynamics.orbit import gravity_gradient_into, orbit_position_unit
 from orbcal.dynamics.rigid_flex import rk4_step
 from orbcal.dynamics.wheels import allocate_into
@@ -127,10 +127,7 @@ def simulate_kernel(
             for i in range(3):
                 m_meas[i] += bias[i] + gm[i]
             if k > 0:
-                c = dt * dt / 12.0  # coning: (1/12) ω_k × ω_k+1 Δt²
-                phi[0] = 0.5 * (m_prev[0] + m_meas[0]) * dt + c * (m_prev[1] * m_meas[2] - m_prev[2] * m_meas[1])
-                phi[1] = 0.5 * (m_prev[1] + m_meas[1]) * dt + c * (m_prev[2] * m_meas[0] - m_prev[0] * m_meas[2])
-                phi[2] = 0.5 * (m_prev[2] + m_meas[2]) * dt + c * (m_prev[0] * m_meas[1] - m_prev[1] * m_meas[0])
+                coning_increment_into(m_prev, m_meas, dt, phi)
                 qpropagate_inplace(acc_q, phi)
             for i in range(3):
                 m_prev[i] = m_meas[i]
