@@ -27,14 +27,7 @@ def write_simulation(result: SimResult, out_dir, *, fmt="csv") -> Path:
     valid = result.star_valid.astype(np.int8)
     q = result.q_IS.copy()
     q[valid == 0] = np.nan
-    meta = {
-        "q_BG": p.q_BG.tolist(), "q_BS": p.q_BS.tolist(),
-        "gyro_arw": p.arw, "gyro_rrw": p.equivalent_rrw, "star_sigma": p.star_sigma.tolist(),
-        "star_latency_s": 0.0,
-        # beyond the contract's keys (readers ignore them): the bias-instability model
-        "gyro_bias_instability": p.bi_sigma, "gyro_bias_instability_tau_s": p.bi_tau,
-        "gyro_output": "increment" if p.increments else "rate",
-    }
+    meta = result.meta()
     data = {"gyro_samples": int(len(result.t_gyro)), "star_samples": int(valid.sum()),
             "span_s": float(result.t_gyro[-1] - result.t_gyro[0]),
             "rejected_gyro_samples": 0, "rejected_star_samples": int((valid == 0).sum())}

@@ -104,9 +104,17 @@ class SimResult:
             "q_BG_actual": self.params.q_BG_actual.tolist(),
         }
 
-    def spec(self) -> dict:
+    def meta(self) -> dict:
+        """The ``meta.json`` of this run: nominal mountings and sensor specs, and beyond the
+        contract's keys (readers ignore them) the bias-instability model."""
         p = self.params
-        return {"gyro_arw": p.arw, "gyro_rrw": p.equivalent_rrw, "star_sigma": p.star_sigma.tolist()}
+        return {
+            "q_BG": p.q_BG.tolist(), "q_BS": p.q_BS.tolist(),
+            "gyro_arw": p.arw, "gyro_rrw": p.equivalent_rrw, "star_sigma": p.star_sigma.tolist(),
+            "star_latency_s": 0.0,
+            "gyro_bias_instability": p.bi_sigma, "gyro_bias_instability_tau_s": p.bi_tau,
+            "gyro_output": "increment" if p.increments else "rate",
+        }
 
     def to_dataset(self, *, with_truth=True) -> Dataset:
         """The telemetry a user would bring (valid star samples only), in memory."""
@@ -123,7 +131,8 @@ class SimResult:
         return Dataset(gyro=gyro, star=StarStream(t=self.t_star[ok], q_IS=sign_continuous(self.q_IS[ok])),
                        q_BG=p.q_BG, q_BS=p.q_BS,
                        spec=SensorSpec(gyro_arw=p.arw, gyro_rrw=p.equivalent_rrw, star_sigma=p.star_sigma.copy()),
-                       rejected_star_samples=int((~ok).sum()), truth=truth, source=f"simulate {p.scenario.name}")
+                       rejected_star_samples=int((~ok).sum()), truth=truth, source=f"simulate {p.scenario.name}",
+                       meta=self.meta())
 
 
 def _noise(params: SimParams, seed: int, n_gyro: int, n_star: int):
