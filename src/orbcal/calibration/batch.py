@@ -31,6 +31,7 @@ from orbcal.attitude.quaternion import qconj, qmul, quat_log
 from orbcal.calibration import _batch_kernels as _k
 from orbcal.calibration import _batch_noise as _n
 from orbcal.calibration import _batch_rates as _r
+from orbcal.calibration import _warnings as _w
 from orbcal.calibration.result import CalibrationResult
 from orbcal.errors import DatasetError
 
@@ -307,30 +308,17 @@ class BatchCalibrator:
     def _result(self, ds, b, M, res, noise, log, converged, lost):
         cov = res["cov"]
         sig = np.sqrt(np.diag(cov))
-        prior = np.array([self.prior_sigma_b] * 3 + [self.prior_sigma_M] * 9)
         status = res["status"]
         acc = status == _k.STATUS_ACCEPTED
         n_rej = int(np.sum(status == _k.STATUS_REJECTED)) + lost
-        warnings = []
-        weak = [PARAMETER_NAMES[i] for i in range(12) if sig[i] > PRIOR_LIMITED * prior[i]]
-        if weak:
-            warnings.append(
-                "batch: the data hardly determine " + ", ".join(weak) + f" (σ above {PRIOR_LIMITED:g} of the "
-                f"prior σ: {self.prior_sigma_b:g} rad/s for b, {self.prior_sigma_M:g} for M); their values "
-                "and σ come from the prior (rotate about every axis to observe M's columns)")
-        if n_rej:
-            warnings.append(f"batch: {n_rej} star samples rejected as outliers (NIS > {self.gate_nis:g})")
-        if res["n_reinit"]:
-            warnings.append(f"batch: the attitude was re-initialised {res['n_reinit']} times (long runs of "
-                            "rejected star samples)")
-        if not converged:
-            warnings.append(f"batch: not converged in {self.max_iterations} iterations (last step "
-                            f"{log[-1]:.2g} σ)")
-        est = [k for k, v in noise.source.items() if v == "estimated"]
-        if est:
-            warnings.append("batch: noise levels estimated from the data (" + ", ".join(
-                f"{k}={getattr(noise, k.replace('gyro_', '')) if k != 'star_sigma' else noise.star_sigma}"
-                for k in est) + ")")
+        warnings = [w for w in (
+            _w.weak_parameters("batch", sig, PARAMETER_NAMES, self.prior_sigma_b, self.prior_sigma_M, PRIOR_LIMITED),
+            _w.rejected_samples("batch", n_rej, f"NIS > {self.gate_nis:g}"),
+            _w.reinitialised("batch", res["n_reinit"]),
+            None if converged else f"batch: not converged in {self.max_iterations} iterations (last step "
+                                   f"{log[-1]:.2g} σ)",
+            _w.estimated_noise("batch", noise),
+        ) if w]
         nu, S = res["nu"][acc], res["S"][acc]
         nan3 = [float("nan")] * 3
         nis_mean = float(np.mean(res["nis"][acc])) if acc.any() else float("nan")

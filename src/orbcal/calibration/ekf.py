@@ -41,6 +41,7 @@ from scipy.ndimage import median_filter
 from orbcal.attitude.quaternion import qconj, qmul, quat_log
 from orbcal.calibration import _batch_noise as _n
 from orbcal.calibration import _ekf_kernels as _k
+from orbcal.calibration import _warnings as _w
 from orbcal.calibration.batch import (
     GATE_NIS,
     PARAMETER_NAMES,
@@ -270,25 +271,13 @@ class CalibrationKalmanFilter:
         n_gate = int(np.sum(status == _k.STATUS_REJECTED))
         n_screen = int(np.sum(status == _k.STATUS_SCREENED))
         n_rej = n_gate + n_screen
-        prior = np.array([self.prior_sigma_b] * 3 + [self.prior_sigma_M] * 9)
-        warnings = []
-        weak = [PARAMETER_NAMES[i] for i in range(12) if sig[i] > PRIOR_LIMITED * prior[i]]
-        if weak:
-            warnings.append(
-                "ekf: the data hardly determine " + ", ".join(weak) + f" (σ above {PRIOR_LIMITED:g} of the prior "
-                f"σ: {self.prior_sigma_b:g} rad/s for b, {self.prior_sigma_M:g} for M); their values and σ come "
-                "from the prior (rotate about every axis to observe M's columns)")
-        if n_rej:
-            warnings.append(f"ekf: {n_rej} star samples rejected as outliers ({n_screen} by the pre-screen, "
-                            f"{n_gate} by the NIS gate {self.gate_nis})")
-        if res["n_reinit"]:
-            warnings.append(f"ekf: the attitude was re-initialised {res['n_reinit']} times (long runs of rejected "
-                            "star samples)")
-        est = [k for k, v in noise.source.items() if v == "estimated"]
-        if est:
-            vals = {"gyro_arw": noise.arw, "gyro_rrw": noise.rrw, "star_sigma": noise.star_sigma.tolist()}
-            warnings.append("ekf: noise levels estimated from the data (" +
-                            ", ".join(f"{k}={vals[k]}" for k in est if k in vals) + ")")
+        warnings = [w for w in (
+            _w.weak_parameters("ekf", sig, PARAMETER_NAMES, self.prior_sigma_b, self.prior_sigma_M, PRIOR_LIMITED),
+            _w.rejected_samples("ekf", n_rej,
+                                f"{n_screen} by the pre-screen, {n_gate} by the NIS gate {self.gate_nis}"),
+            _w.reinitialised("ekf", res["n_reinit"]),
+            _w.estimated_noise("ekf", noise),
+        ) if w]
         nu = res["nu"][acc]
         nis_mean = float(np.mean(res["nis"][acc])) if acc.any() else float("nan")
         if acc.sum() > 100 and not 0.5 < nis_mean / 3.0 < 2.0:
