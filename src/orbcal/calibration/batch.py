@@ -35,7 +35,7 @@ from orbcal.calibration import _warnings as _w
 from orbcal.calibration.result import CalibrationResult
 from orbcal.errors import DatasetError
 
-__all__ = ["BatchCalibrator", "calibrate_batch", "PRIOR_SIGMA_B", "PRIOR_SIGMA_M", "GATE_NIS",
+__all__ = ["BatchCalibrator", "calibrate_batch", "SensorNoise", "sensor_noise", "PRIOR_SIGMA_B", "PRIOR_SIGMA_M", "GATE_NIS",
            "PARAMETER_NAMES"]
 
 PRIOR_SIGMA_B = 1e-2  # rad/s (≈ 2000 °/h): the bias prior, centred on 0
@@ -102,7 +102,7 @@ def _jacobian_rates(t_g, w_mid, t_s, prev):
     return w_j
 
 
-class _Noise:
+class SensorNoise:
     def __init__(self, arw, rrw, star_sigma, source):
         self.arw, self.rrw, self.star_sigma, self.source = arw, rrw, np.asarray(star_sigma, float), source
 
@@ -111,7 +111,7 @@ class _Noise:
                 "source": dict(self.source)}
 
 
-def _spec_noise(ds, t_g, data, kind, q_meas):
+def sensor_noise(ds, t_g, data, kind, q_meas):
     spec = ds.spec
     source = {}
     arw = spec.gyro_arw
@@ -136,7 +136,7 @@ def _spec_noise(ds, t_g, data, kind, q_meas):
         raise DatasetError(f"{ds.source or 'dataset'}: star_sigma must be 3 positive values (rad), got {sig}")
     if not (np.isfinite(arw) and arw >= 0 and np.isfinite(rrw) and rrw >= 0):
         raise DatasetError(f"{ds.source or 'dataset'}: gyro_arw and gyro_rrw must be >= 0, got {arw}, {rrw}")
-    return _Noise(float(arw), float(rrw), sig, source)
+    return SensorNoise(float(arw), float(rrw), sig, source)
 
 
 class BatchCalibrator:
@@ -273,7 +273,7 @@ class BatchCalibrator:
         q_meas = np.ascontiguousarray(np.asarray(ds.star.q_IS, float))
         C_GS = ds.C_GS
         pb = (t_g, np.ascontiguousarray(data), kind, t_s, q_meas, C_GS)
-        noise = _spec_noise(ds, t_g, data, kind, q_meas)
+        noise = sensor_noise(ds, t_g, data, kind, q_meas)
         dt_g = float(np.median(np.diff(t_g)))
         b, M = np.zeros(3), C_GS.copy()
         prev, log, stages = None, [], 0

@@ -48,7 +48,7 @@ from orbcal.calibration.batch import (
     PRIOR_LIMITED,
     PRIOR_SIGMA_B,
     PRIOR_SIGMA_M,
-    _spec_noise,
+    sensor_noise,
 )
 from orbcal.calibration.result import CalibrationResult
 from orbcal.errors import DatasetError
@@ -224,7 +224,7 @@ class CalibrationKalmanFilter:
         spec = ds.spec
         if spec.star_sigma is not None and np.all(np.isfinite(spec.star_sigma)):  # noise-free data: floor 0
             spec = replace(spec, star_sigma=np.maximum(np.asarray(spec.star_sigma, float), STAR_SIGMA_FLOOR))
-        noise = _spec_noise(replace(ds, spec=spec), t_g, raw, "increment" if inc else "rate", q_meas)
+        noise = sensor_noise(replace(ds, spec=spec), t_g, raw, "increment" if inc else "rate", q_meas)
         passes = 0
         while True:
             passes += 1
