@@ -35,8 +35,8 @@ from orbcal.calibration import _warnings as _w
 from orbcal.calibration.result import CalibrationResult
 from orbcal.errors import DatasetError
 
-__all__ = ["BatchCalibrator", "calibrate_batch", "SensorNoise", "sensor_noise", "PRIOR_SIGMA_B", "PRIOR_SIGMA_M", "GATE_NIS",
-           "PARAMETER_NAMES"]
+__all__ = ["BatchCalibrator", "calibrate_batch", "SensorNoise", "sensor_noise", "PRIOR_SIGMA_B", "PRIOR_SIGMA_M",
+           "GATE_NIS", "PARAMETER_NAMES"]
 
 PRIOR_SIGMA_B = 1e-2  # rad/s (≈ 2000 °/h): the bias prior, centred on 0
 PRIOR_SIGMA_M = 0.05  # per element of M, centred on the nominal C_GS
