@@ -117,3 +117,47 @@ def test_bad_calibration_file_exits_2(tmp_path):
     (tmp_path / "c.json").write_text(json.dumps({"gyro_bias": [1, 2]}))
     res = runner.invoke(app, ["filter", str(BSK), "--calibration", str(tmp_path / "c.json"), "--out", str(tmp_path)])
     assert res.exit_code == 2 and "gyro_bias" in res.stderr
+
+
+HOLDS_AND_ONE_SLOW_SLEW = """
+name = "holds"
+[gyro]
+arw_deg_per_sqrt_h = 0.15
+bias_rad_s = [1e-4, 2e-4, -1.5e-4]
+scale_factor_error = [-0.005, -0.002, -0.004]
+[star_tracker]
+noise_cross_arcsec = 5.0
+noise_boresight_arcsec = 40.0
+[[manoeuvres]]
+type = "hold"
+duration_s = 600.0
+[[manoeuvres]]
+type = "rotate"
+axis_B = [1.0, 0.0, 0.0]
+angle_deg = 20.0
+rate_deg_s = 0.2
+accel_deg_s2 = 0.02
+hold_after_s = 600.0
+"""
+
+
+def test_data_that_cannot_determine_M_give_large_sigma_and_warnings(tmp_path):
+    """Holds and one slow slew: the bias comes out right; the columns of M that no rotation
+    excites keep their prior σ with a warning; the bound says null for them; every error
+    inside 3σ."""
+    (tmp_path / "s.toml").write_text(HOLDS_AND_ONE_SLOW_SLEW)
+    assert runner.invoke(app, ["simulate", str(tmp_path / "s.toml"), "--out", str(tmp_path / "d")]).exit_code == 0
+    res = runner.invoke(app, ["calibrate", str(tmp_path / "d"), "--out", str(tmp_path / "c"), "--no-report"])
+    assert res.exit_code == 0, res.output
+    assert "hardly determine" in res.output
+    doc = json.loads((tmp_path / "c" / "calibration.json").read_text())
+    truth = json.loads((tmp_path / "d" / "truth.json").read_text())
+    assert doc["crlb"]["gyro_matrix_sigma"][0][1] is None  # no rotation about y: column 1 unknown
+    for name in ("batch", "ekf"):
+        blk = doc["per_method"][name]
+        eb = np.abs(np.subtract(blk["gyro_bias"], truth["gyro_bias"]))
+        assert np.all(eb < 3 * np.asarray(blk["gyro_bias_sigma"])) and np.all(eb < 3e-6)
+        eM = np.abs(np.subtract(blk["gyro_matrix"], truth["gyro_matrix"]))
+        sM = np.asarray(blk["gyro_matrix_sigma"])
+        assert np.all(eM < 3 * sM)
+        assert sM[0, 1] > 0.02  # prior-limited, not overconfident

@@ -75,5 +75,10 @@ def crlb_block(ds: Dataset, headline: CalibrationResult) -> dict | None:
         sb, sM, _ = crlb_for_dataset(ds, headline)
     except (ValueError, np.linalg.LinAlgError):
         return None
-    return {"gyro_bias_sigma": np.asarray(sb).tolist(), "gyro_matrix_sigma": np.asarray(sM).tolist(),
-            "note": "Cramér-Rao bound along the estimated rates, with the stated (or estimated) noise"}
+    def finite_or_none(a):
+        a = np.asarray(a, float)
+        return [finite_or_none(x) for x in a] if a.ndim else (float(a) if np.isfinite(a) else None)
+
+    return {"gyro_bias_sigma": finite_or_none(sb), "gyro_matrix_sigma": finite_or_none(sM),
+            "note": "Cramér-Rao bound along the estimated rates, with the stated (or estimated) noise; "
+                    "null where the data cannot determine the parameter at all"}
