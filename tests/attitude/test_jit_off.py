@@ -61,6 +61,12 @@ def run(inputs):
         q = Q[i % len(Q)].copy()
         K.qpropagate_inplace(q, phi)
         out["qpropagate_inplace"].append(q.tolist())
+        C = np.empty((3, 3))
+        K.dcm_exp_neg_into(phi, C)
+        out["dcm_exp_neg_into"].append(C.ravel().tolist())
+        o3 = np.empty(3)
+        K.coning_increment_into(phi, V[i % len(V)], 0.1, o3)
+        out["coning_increment_into"].append(o3.tolist())
     out["jit"] = [not numba.config.DISABLE_JIT and isinstance(K.qmul_into, numba.core.dispatcher.Dispatcher)]
     return out
 '''

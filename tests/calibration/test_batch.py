@@ -227,6 +227,7 @@ def read_bsk():
     return read_dataset(BSK)
 
 
+@pytest.mark.skipif(not BSK.exists(), reason="shared/data/bsk_public absent")
 def test_bsk_public():
     # foreign data (Basilisk: flexible panels, wheels, a 45°-tilted tracker); the bound of
     # ../shared/data/README.md is about 6.7e-7 rad/s for b and 1.3e-4..1.7e-4 for M

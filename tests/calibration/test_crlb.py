@@ -96,6 +96,7 @@ def test_one_axis_rotation_observes_only_that_column():
     assert np.all(sM[:, 1] < 1e-3)
 
 
+@pytest.mark.skipif(not BSK.exists(), reason="shared/data/bsk_public absent")
 def test_bsk_public_matches_the_independent_tool():
     from orbcal.telemetry.reader import read_dataset
 
@@ -109,6 +110,7 @@ def test_bsk_public_matches_the_independent_tool():
     assert 1.3e-4 < sM.min() and sM.max() < 1.75e-4
 
 
+@pytest.mark.skipif(not (SHARED / "tools" / "crlb.py").exists(), reason="shared/tools absent")
 def test_written_kinematic_dataset_matches_the_independent_tool(tmp_path):
     from orbcal.telemetry.writer import write_dataset
 

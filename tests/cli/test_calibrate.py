@@ -106,6 +106,7 @@ def test_damaged_datasets_exit_2_with_one_line(tmp_path, damage, needle):
     assert needle in msg and "\n" not in msg and "Traceback" not in msg
 
 
+@needs_bsk
 def test_unknown_method_and_missing_dataset_exit_2(tmp_path):
     res = runner.invoke(app, ["calibrate", str(tmp_path / "nothing"), "--out", str(tmp_path / "o")])
     assert res.exit_code == 2
@@ -113,6 +114,7 @@ def test_unknown_method_and_missing_dataset_exit_2(tmp_path):
     assert res.exit_code == 2 and "--method" in res.stderr
 
 
+@needs_bsk
 def test_bad_calibration_file_exits_2(tmp_path):
     (tmp_path / "c.json").write_text(json.dumps({"gyro_bias": [1, 2]}))
     res = runner.invoke(app, ["filter", str(BSK), "--calibration", str(tmp_path / "c.json"), "--out", str(tmp_path)])
