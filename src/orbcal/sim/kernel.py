@@ -15,7 +15,14 @@ limits are checked at every step; then one RK4 step.
 import numpy as np
 
 from orbcal._jit import jit
-from orbcal.attitude.kernels import coning_increment_into, qerror_into, qmul_into, qpropagate_inplace, rotate_inv_into
+from orbcal.attitude.kernels import (
+    coning_increment_into,
+    qconj_into,
+    qerror_into,
+    qmul_into,
+    qpropagate_inplace,
+    rotate_inv_into,
+)
 from orbcal.dynamics.orbit import gravity_gradient_into, orbit_position_unit
 from orbcal.dynamics.rigid_flex import rk4_step
 from orbcal.dynamics.wheels import allocate_into
@@ -30,6 +37,22 @@ __all__ = ["simulate_kernel", "initial_float_state", "KNOWLEDGE_TRUTH", "KNOWLED
 KNOWLEDGE_TRUTH = 0
 KNOWLEDGE_SENSORS = 1  # star tracker, propagated with the (corrected) gyro between samples
 KNOWLEDGE_KALMAN = 2  # the onboard MEKF (attitude + residual bias) on the corrected gyro
+
+
+@jit
+def _momentum_into(I_B, W, y, w, out):
+    """``out = I w + W h`` with the wheel momenta ``h = y[7:7+n_w]``."""
+    for i in range(3):
+        out[i] = I_B[i, 0] * w[0] + I_B[i, 1] * w[1] + I_B[i, 2] * w[2]
+        for j in range(W.shape[1]):
+            out[i] += W[i, j] * y[7 + j]
+
+
+@jit
+def _cross_into(a, b, out):
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
 
 
 @jit
@@ -166,55 +189,39 @@ def simulate_kernel(
                 truth_q[ig, i] = y[i]
             for i in range(3):
                 truth_w[ig, i] = w_B[i]
-            # ---- onboard knowledge ----
-            if knowledge == KNOWLEDGE_SENSORS:
-                if increments:
-                    for i in range(3):
-                        tmp3[i] = gyro_out[ig, i] / dt_g - b_c[i]
-                else:
-                    for i in range(3):
-                        tmp3[i] = gyro_out[ig, i] - b_c[i]
-                _matvec(G2B, tmp3, w_est)
-                if ig > 0 and have_est:
-                    src = w_est if increments else w_est_prev  # increments cover (t-Δt, t]
-                    for i in range(3):
-                        phi[i] = src[i] * dt_g
-                    qpropagate_inplace(q_est, phi)
+            # ---- onboard knowledge: the corrected gyro rate in B, C_BS M⁻¹ (ω* − b) ----
+            if knowledge != KNOWLEDGE_TRUTH:
                 for i in range(3):
-                    w_est_prev[i] = w_est[i]
-            elif knowledge == KNOWLEDGE_KALMAN:
-                if increments:
+                    tmp3[i] = (gyro_out[ig, i] / dt_g if increments else gyro_out[ig, i]) - b_c[i]
+                _matvec(G2B, tmp3, m_meas)
+                # a rate sample holds until the next; an increment covers (t − Δt, t]
+                src = m_meas if increments else w_est_prev
+                if knowledge == KNOWLEDGE_SENSORS:
+                    if ig > 0 and have_est:
+                        for i in range(3):
+                            phi[i] = src[i] * dt_g
+                        qpropagate_inplace(q_est, phi)
                     for i in range(3):
-                        tmp3[i] = gyro_out[ig, i] / dt_g - b_c[i]
-                else:
-                    for i in range(3):
-                        tmp3[i] = gyro_out[ig, i] - b_c[i]
-                _matvec(G2B, tmp3, m_meas)  # the corrected gyro rate in B
-                if ig > 0 and have_est:
-                    src = m_meas if increments else w_est_prev
-                    mekf_propagate(q_est, b_f, P_f, src, dt_g, f_sigma_v, f_sigma_u, f_work)
+                        w_est[i] = m_meas[i]
+                else:  # KNOWLEDGE_KALMAN
+                    if ig > 0 and have_est:
+                        mekf_propagate(q_est, b_f, P_f, src, dt_g, f_sigma_v, f_sigma_u, f_work)
+                    if ig == 0 or f_rate_gain >= 1.0:
+                        for i in range(3):
+                            w_est[i] = m_meas[i] - b_f[i]
+                    else:
+                        # rate filter: predict with the torque model I ω̇ = T_c − ω × H (the
+                        # torque held since the last sample), correct with the calibrated gyro
+                        _momentum_into(I_B, W, y, w_est, tmp3b)
+                        _cross_into(w_est, tmp3b, tmp3)
+                        for i in range(3):
+                            tmp3b[i] = T_c[i] - tmp3[i]
+                        _matvec(I_inv, tmp3b, tmp3)
+                        for i in range(3):
+                            wp = w_est[i] + dt_g * tmp3[i]
+                            w_est[i] = wp + f_rate_gain * (m_meas[i] - b_f[i] - wp)
                 for i in range(3):
                     w_est_prev[i] = m_meas[i]
-                if ig == 0 or f_rate_gain >= 1.0:
-                    for i in range(3):
-                        w_est[i] = m_meas[i] - b_f[i]
-                else:
-                    # rate filter: predict with the torque model I ω̇ = T_c − ω × H (the torque
-                    # held since the last sample), correct with the calibrated gyro
-                    Hx = I_B[0, 0] * w_est[0] + I_B[0, 1] * w_est[1] + I_B[0, 2] * w_est[2]
-                    Hy = I_B[1, 0] * w_est[0] + I_B[1, 1] * w_est[1] + I_B[1, 2] * w_est[2]
-                    Hz = I_B[2, 0] * w_est[0] + I_B[2, 1] * w_est[1] + I_B[2, 2] * w_est[2]
-                    for j in range(nw):
-                        Hx += W[0, j] * y[7 + j]
-                        Hy += W[1, j] * y[7 + j]
-                        Hz += W[2, j] * y[7 + j]
-                    tmp3b[0] = T_c[0] - (w_est[1] * Hz - w_est[2] * Hy)
-                    tmp3b[1] = T_c[1] - (w_est[2] * Hx - w_est[0] * Hz)
-                    tmp3b[2] = T_c[2] - (w_est[0] * Hy - w_est[1] * Hx)
-                    _matvec(I_inv, tmp3b, tmp3)
-                    for i in range(3):
-                        wp = w_est[i] + dt_g * tmp3[i]
-                        w_est[i] = wp + f_rate_gain * (m_meas[i] - b_f[i] - wp)
 
         if star_due:
             # ---- star tracker: q_IS = q_IB ⊗ q_BS_actual ⊗ exp(δξ) (eqs. 2, 4) ----
@@ -223,28 +230,17 @@ def simulate_kernel(
                 star_q[js, i] = q_IS[i]
             ok = star_fix_valid(q_IS, w_B, sun_I, r_I, cos_sun_excl, cos_earth_excl, max_rate)
             star_valid[js] = 1 if ok else 0
-            if ok and knowledge == KNOWLEDGE_SENSORS:
-                # q_IB = q_IS ⊗ conj(q_BS_nominal)
-                q_tmp[0] = q_BS_nom[0]
-                q_tmp[1] = -q_BS_nom[1]
-                q_tmp[2] = -q_BS_nom[2]
-                q_tmp[3] = -q_BS_nom[3]
-                qmul_into(star_q[js], q_tmp, q_est)
-                have_est = True
-            elif ok and knowledge == KNOWLEDGE_KALMAN:
-                q_tmp[0] = q_BS_nom[0]
-                q_tmp[1] = -q_BS_nom[1]
-                q_tmp[2] = -q_BS_nom[2]
-                q_tmp[3] = -q_BS_nom[3]
-                qmul_into(star_q[js], q_tmp, q_IS)  # the measured q_IB
-                if have_est:
+            if ok and knowledge != KNOWLEDGE_TRUTH:
+                qconj_into(q_BS_nom, q_tmp)
+                qmul_into(star_q[js], q_tmp, q_IS)  # the measured q_IB = q_IS ⊗ conj(q_BS nominal)
+                if knowledge == KNOWLEDGE_KALMAN and have_est:
                     for i in range(3):
                         tmp3[i] = b_f[i]
                     accepted, nis = mekf_update(q_est, b_f, P_f, q_IS, f_R_B, f_gate, f_work)
                     f_nis[js] = nis if accepted else -nis
                     for i in range(3):
                         w_est[i] -= b_f[i] - tmp3[i]  # the rate follows the new bias estimate
-                else:  # the first fix initialises the filter
+                else:  # the star tracker's attitude replaces the propagated one (or starts the filter)
                     for i in range(4):
                         q_est[i] = q_IS[i]
                     have_est = True
@@ -269,21 +265,15 @@ def simulate_kernel(
             rotate_inv_into(q_RB, dw_R, dw_RB)
             for i in range(3):
                 tmp3b[i] = w_est[i] - w_RB[i]
-            # H = I ω + W h (onboard: wheel tachometers are exact)
-            Hx = I_B[0, 0] * w_est[0] + I_B[0, 1] * w_est[1] + I_B[0, 2] * w_est[2]
-            Hy = I_B[1, 0] * w_est[0] + I_B[1, 1] * w_est[1] + I_B[1, 2] * w_est[2]
-            Hz = I_B[2, 0] * w_est[0] + I_B[2, 1] * w_est[1] + I_B[2, 2] * w_est[2]
-            for j in range(nw):
-                Hx += W[0, j] * y[7 + j]
-                Hy += W[1, j] * y[7 + j]
-                Hz += W[2, j] * y[7 + j]
             for i in range(3):
                 T_c[i] = 0.0
                 for j in range(3):
                     T_c[i] += -Kp[i, j] * tmp3[j] - Kd[i, j] * tmp3b[j] + I_B[i, j] * dw_RB[j]
-            T_c[0] += w_est[1] * Hz - w_est[2] * Hy
-            T_c[1] += w_est[2] * Hx - w_est[0] * Hz
-            T_c[2] += w_est[0] * Hy - w_est[1] * Hx
+            # gyroscopic compensation ω × H, H = I ω + W h (wheel tachometers are exact)
+            _momentum_into(I_B, W, y, w_est, tmp3b)
+            _cross_into(w_est, tmp3b, tmp3)
+            for i in range(3):
+                T_c[i] += tmp3[i]
             for i in range(4):
                 ref_q[ig, i] = q_IR[i]
                 est_q[ig, i] = q_est[i]
