@@ -162,6 +162,8 @@ def calibrate_paper(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAULT_D
     warnings = _method_warnings(obs, sf, geo)
     if obs is not obs_rest:  # what the raw-gyro pass found about the rest (or its absence)
         warnings += [w for w in obs_rest.warnings if "no rest" in w and w not in warnings]
+        warnings += [w + "; the drift is from the background pass (calibrated gyro, whole record)"
+                     for w in obs_rest.warnings if "holds are shorter" in w]
     dev = np.abs(acc.bias_G - b) / np.sqrt(acc.bias_sigma**2 + obs.bias_sigma**2)
     if np.all(np.isfinite(dev)) and np.any(dev > 4):
         warnings.append("the observer and accumulated-error drift estimates differ by more than 4σ "

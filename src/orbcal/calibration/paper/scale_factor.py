@@ -115,7 +115,8 @@ def scale_factor_manoeuvres(ds, bias_G, *, cov_bias=None, misalignment=None, dK_
     CalibrationResult
         Method ``"scale_factor"``: ``δK`` and its σ; the bias is the input (not estimated:
         large σ); the off-diagonal of ``E`` is the input misalignment or zero (large σ).
-        Diagnostics: ``turns`` (per turn: times, axis in S and G, angle, ``estimate``
+        Diagnostics: ``turns`` (per turn: times, comparison windows ``pre``/``post``
+        ``(t0, t1)``, axis in S and G, angle, ``estimate``
         ``gᵀδK g`` and ``sigma``, ``gyro_axis`` the G axis it is about or None),
         ``condition_number``, ``cov_dK`` (total), ``cov_dK_own`` (the turns' own noise only),
         ``cov_dK_b`` (3x3 cross-covariance with the bias), ``jac_dK_b`` (``∂δK̂/∂ε_b``) and
@@ -155,7 +156,8 @@ def scale_factor_manoeuvres(ds, bias_G, *, cov_bias=None, misalignment=None, dK_
         J.append(Jb)
         ax = int(np.argmax(np.abs(g)))
         k0 = g**2 @ dK0  # the compensated part: the turn's full estimate is k0 + (1 − k0) k
-        per.append({"t_start": tr.t_start, "t_end": tr.t_end, "axis_S": tr.u_S, "axis_G": g, "angle": Phi,
+        per.append({"t_start": tr.t_start, "t_end": tr.t_end, "pre": tr.pre, "post": tr.post,
+                    "axis_S": tr.u_S, "axis_G": g, "angle": Phi,
                     "estimate": k0 + (1.0 - k0) * (-y / Phi), "sigma": s_tot * (1.0 - k0),
                     "gyro_axis": ax if abs(g[ax]) > np.cos(np.deg2rad(axis_tol_deg)) else None})
     diag = prep.base_diagnostics()

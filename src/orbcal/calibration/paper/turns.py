@@ -10,8 +10,19 @@ moving-average rate ``ω(t)`` (in S, drift removed):
 3. a piece is a single-axis turn when, wherever ``|ω|`` exceeds 30 % of its peak, ``ω`` is
    within ``axis_tol_deg`` of ``u``, and its angle ``∫ u·ω dt`` is at least ``min_angle``.
 
+Small motions are part of the holds. The controller's settling after a turn (residual
+rates, flexible-mode ringing) can cross the motion threshold again after the turn has
+ended and shows as a separate short motion interval. A motion interval is *minor* when the
+angle it sweeps (``∫|ω| dt``) is below ``minor_fraction × min_angle`` and its peak rate below
+``minor_fraction`` times the peak rate of the nearest significant motion before or after
+it; minor motions are neither turns nor limits of a turn's windows. Likewise a reversal
+needs ``|u·ω|`` above ``minor_fraction`` of the peak on both sides, so that ringing at
+the end of a turn never splits it.
+
 The comparison windows of a turn (where the star tracker is averaged before and after it)
-are the ``pad_s`` seconds of rest next to it, or ``2 s`` either side of a reversal.
+reach ``pad_s`` seconds into the holds next to it, across minor motions (the gyro is
+propagated across the whole window, so a small motion in it is accounted for), up to the
+previous or next significant motion; ``2 s`` either side of a reversal.
 """
 
 from dataclasses import dataclass
@@ -20,7 +31,7 @@ import numpy as np
 
 from orbcal.units import DEG
 
-__all__ = ["Turn", "find_turns"]
+__all__ = ["Turn", "find_turns", "minor_motions"]
 
 
 @dataclass(frozen=True)
@@ -45,29 +56,88 @@ def _axis(w, dt):
     return u
 
 
-def find_turns(seg, *, min_angle=30.0 * DEG, axis_tol_deg=3.0, pad_s=30.0, reversal_pad_s=2.0):
+def _motion_index(t, a, b):
+    i0, i1 = np.searchsorted(t, [a, b], side="left")
+    return np.arange(i0, min(i1 + 1, len(t)))
+
+
+def minor_motions(seg, *, min_angle=30.0 * DEG, minor_fraction=0.1):
+    """Which motion intervals of ``seg`` are minor: part of the holds (module docstring).
+
+    Returns
+    -------
+    minor : ndarray of bool, shape (M,)
+        Per interval of ``seg.motion``.
+    swept : ndarray, shape (M,)
+        The angle swept, ``∫|ω| dt`` of the moving-average rate (rad).
+    peak : ndarray, shape (M,)
+        The peak moving-average rate (rad/s).
+    """
+    t = seg.t
+    dt = np.concatenate([[0.0], np.diff(t)])
+    n = len(seg.motion)
+    swept, peak = np.zeros(n), np.zeros(n)
+    for m, (a, b) in enumerate(seg.motion):
+        idx = _motion_index(t, a, b)
+        r = np.linalg.norm(seg.rate_S[idx], axis=1)
+        swept[m] = float(np.sum(r * dt[idx]))
+        peak[m] = float(r.max()) if len(r) else 0.0
+    small = swept < minor_fraction * min_angle
+    big = np.flatnonzero(~small)
+    minor = np.zeros(n, bool)
+    for m in np.flatnonzero(small):
+        k = np.searchsorted(big, m)
+        near = [peak[big[j]] for j in (k - 1, k) if 0 <= j < len(big)]
+        # with no significant motion at all nothing is a turn; the small ones stay motions
+        minor[m] = bool(near) and peak[m] < minor_fraction * max(near)
+    return minor, swept, peak
+
+
+def find_turns(seg, *, min_angle=30.0 * DEG, axis_tol_deg=3.0, pad_s=30.0, reversal_pad_s=2.0,
+               minor_fraction=0.1):
     """Single-axis turns (module docstring) from :class:`~orbcal.calibration.paper.windows.Segments`.
+
+    Parameters
+    ----------
+    seg : Segments
+    min_angle : float
+        Smallest turn angle (rad).
+    axis_tol_deg : float
+        Largest angle between the rate and the turn axis where the rate exceeds 30 % of its
+        peak (deg).
+    pad_s : float
+        Length of the comparison windows in the holds before and after a turn (s).
+    reversal_pad_s : float
+        Their length either side of a reversal without a hold (s).
+    minor_fraction : float
+        The fraction of ``min_angle`` and of the neighbouring peak rate below which a motion
+        is minor (part of the holds).
 
     Returns
     -------
     turns : list of Turn
     rejected : list of dict
-        The motion pieces that are not usable turns, with the reason.
+        The motion pieces that are not usable turns, with the reason (minor motions too).
     """
     t = seg.t
     dt = np.concatenate([[0.0], np.diff(t)])
     turns, rejected = [], []
-    motion = seg.motion
+    minor, swept, peak = minor_motions(seg, min_angle=min_angle, minor_fraction=minor_fraction)
+    for m in np.flatnonzero(minor):
+        rejected.append({"t_start": float(seg.motion[m, 0]), "t_end": float(seg.motion[m, 1]),
+                         "angle": swept[m], "peak_rate": peak[m],
+                         "reason": "minor motion (settling, mode ringing): part of the hold"})
+    motion = seg.motion[~minor]
     for m, (a, b) in enumerate(motion):
-        i0, i1 = np.searchsorted(t, [a, b], side="left")
-        idx = np.arange(i0, min(i1 + 1, len(t)))
+        idx = _motion_index(t, a, b)
         if len(idx) < 3:
             continue
         w = seg.rate_S[idx]
         u = _axis(w, dt[idx])
         proj = w @ u
-        # split at reversals: sign changes of u·ω where the rate is well above threshold
-        strong = np.abs(proj) > 3 * seg.threshold
+        # split at reversals: sign changes of u·ω where the rate is well above threshold and
+        # a good part of the peak (ringing at a turn's end is not a reversal)
+        strong = np.abs(proj) > max(3 * seg.threshold, minor_fraction * np.abs(proj).max())
         sgn = np.sign(proj)
         cuts = []
         last = None

@@ -9,7 +9,11 @@ seconds (``T_s`` the observer's 2 % settling time, ``exclusion`` = 2: the error 
 starts, and without star-tracker gaps (longer than ``0.2 T_s``) and the ``exclusion × T_s``
 after each. If the record
 has no rest at all (background mode in continuous motion), the steady part is everything
-after the start transient, with a warning that ``E ω`` biases the result.
+after the start transient, with a warning that ``E ω`` biases the result. Holds (the time
+between significant motions, settling and mode ringing being part of the hold, see
+:func:`~orbcal.calibration.paper.turns.minor_motions`) shorter than ``exclusion × T_s`` add
+nothing to the steady part; a warning says how many there are, so that short holds are
+never silently averaged (the pipeline then prefers the background pass).
 
 Average and 1σ. The bias is the time average of ``Δω̂`` over the steady part (in S, then
 ``b_G = C_GS b_S``). Its covariance is from batch means: the steady part is cut into batches
@@ -31,10 +35,21 @@ from orbcal.calibration.paper._result import LARGE_E_VAR, build_result
 from orbcal.calibration.paper.bias_process import functional_cov
 from orbcal.calibration.paper.prepare import DEFAULT_DAMPING, DEFAULT_SETTLING_S, prepare
 from orbcal.calibration.paper.propagate import compensate
+from orbcal.calibration.paper.turns import minor_motions
 from orbcal.calibration.paper.windows import intersect_intervals
 from orbcal.estimation.observer import design_observer_gains, observer_steady_state_sigma, run_observer
 
-__all__ = ["zero_drift_observer", "steady_windows", "window_average"]
+__all__ = ["zero_drift_observer", "steady_windows", "window_average", "holds"]
+
+
+def holds(prep):
+    """The holds ``(K, 2)`` of a record: the intervals between its significant motions (the
+    record's start and end included), minor motions (settling, mode ringing) counted as
+    part of the hold."""
+    seg = prep.segments
+    minor, _, _ = minor_motions(seg)
+    edges = np.concatenate([[seg.t[0]], seg.motion[~minor].ravel(), [seg.t[-1]]]).reshape(-1, 2)
+    return edges[edges[:, 1] > edges[:, 0]]
 
 
 def steady_windows(prep, settling_time_s, exclusion=2.0):
@@ -166,12 +181,20 @@ def zero_drift_observer(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAU
     warnings = list(prep.warnings)
     windows, after_start = steady_windows(prep, settling_time_s, exclusion)
     mode = "rest"
+    n_short, hold_iv = 0, np.zeros((0, 2))
     if compensated:
         windows, mode = after_start, "compensated"
-    elif len(windows) == 0 or np.sum(windows[:, 1] - windows[:, 0]) < 2 * settling_time_s:
-        windows, mode = after_start, "background"
-        warnings.append("observer: no rest long enough in the data; the drift is averaged over motion "
-                        "and absorbs the scale-factor and misalignment terms E ω")
+    else:
+        if len(windows) == 0 or np.sum(windows[:, 1] - windows[:, 0]) < 2 * settling_time_s:
+            windows, mode = after_start, "background"
+            warnings.append("observer: no rest long enough in the data; the drift is averaged over motion "
+                            "and absorbs the scale-factor and misalignment terms E ω")
+        hold_iv = holds(prep)
+        n_short = int(np.sum(hold_iv[:, 1] - hold_iv[:, 0] < exclusion * settling_time_s))
+        if n_short:
+            warnings.append(f"observer: {n_short} of {len(hold_iv)} holds are shorter than the steady-state "
+                            f"rule's {exclusion:g} settling times ({exclusion * settling_time_s:g} s) and "
+                            "give no steady window")
     batch_s = 2.5 * settling_time_s
     b_S, cov_S, T, nb = window_average(hist.t, hist.b_S, windows, batch_s)
     cov_theory = np.eye(3) * prep.arw**2 / max(T, 1e-9)
@@ -209,6 +232,7 @@ def zero_drift_observer(ds, *, settling_time_s=DEFAULT_SETTLING_S, damping=DEFAU
         "bias_history": {"t": hist.t[ok][::step], "b_hat": (hist.b_S[ok] @ A_GS.T)[::step]},
         "steady_window": (float(windows[0, 0]), float(windows[-1, 1])) if len(windows) else (np.nan, np.nan),
         "steady_windows": windows, "steady_mode": mode, "steady_duration_s": T, "n_batches": nb,
+        "short_holds": n_short, "holds": hold_iv,
         "gains": {"K_A": K_A, "K_Delta": K_D, "settling_time_s": settling_time_s, "damping": damping},
         "sigma_per_sample": observer_steady_state_sigma(K_A, K_D, prep.star_sigma, prep.star_dt, prep.arw),
         "sigma_theory_G": np.sqrt(np.diag(A_GS @ cov_theory @ A_GS.T)),
