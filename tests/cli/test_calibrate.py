@@ -163,3 +163,9 @@ def test_data_that_cannot_determine_M_give_large_sigma_and_warnings(tmp_path):
         sM = np.asarray(blk["gyro_matrix_sigma"])
         assert np.all(eM < 3 * sM)
         assert sM[0, 1] > 0.02  # prior-limited, not overconfident
+    # the paper's geometric method reports the columns no rotation excites as not determined
+    # (zero with the "not determined" σ and a warning), never a wild value
+    pap = doc["per_method"]["paper"]
+    for j in (1, 2):
+        assert pap["misalignment"][0 if j else 1][j] == 0.0 and pap["misalignment_sigma"][0][j] == pytest.approx(0.1)
+        assert any(f"column {j} of δΨ not determined" in w for w in pap["warnings"])

@@ -123,6 +123,9 @@ def misalignment_geometric(ds, bias_G, dK, *, cov_bias=None, window_s=10.0, min_
     # independent of the noise levels)
     undetermined = np.diag(P) > 0.01 * p0
     P = P * max(1.0, chi2_dof)
+    # ... or so weakly determined (e.g. by star-rate noise alone) that the estimate is no better
+    # than the "not determined" report: then report that, not a wild value with a wide σ
+    undetermined |= np.diag(P) > 0.1 * LARGE_E_VAR
     scale = np.repeat(1.0 + E_c, 3)  # E_ij = R_ij (1 + E_c,ii) off the diagonal
     E = (scale * r_vec).reshape(3, 3)
     E[np.diag_indices(3)] = E_c + np.diag(r_vec.reshape(3, 3)) * (1.0 + E_c)
