@@ -167,5 +167,5 @@ def test_data_that_cannot_determine_M_give_large_sigma_and_warnings(tmp_path):
     # (zero with the "not determined" σ and a warning), never a wild value
     pap = doc["per_method"]["paper"]
     for j in (1, 2):
-        assert pap["misalignment"][0 if j else 1][j] == 0.0 and pap["misalignment_sigma"][0][j] == pytest.approx(0.1)
+        assert pap["misalignment"][0][j] == 0.0 and pap["misalignment_sigma"][0][j] == pytest.approx(0.1)
         assert any(f"column {j} of δΨ not determined" in w for w in pap["warnings"])
