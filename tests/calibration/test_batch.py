@@ -271,16 +271,25 @@ def test_same_numbers_with_the_jit_off(rrw):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-18)
 
 
-@pytest.mark.parametrize("name", ["paper", "fog"])
-def test_builtin_scenarios_closed_loop(name, tmp_path):
+BETTER_MEMS = {"arw_deg_per_sqrt_h": 0.10, "bias_instability_deg_per_h": 0.3}  # STIM210 class
+
+
+@pytest.mark.parametrize("name, gyro", [("paper", None), ("paper", BETTER_MEMS), ("fog", None)],
+                         ids=["mems", "better_mems", "fog"])
+def test_builtin_scenarios_closed_loop(name, gyro, tmp_path):
     # the closed-loop simulator (flexible modes, controller, Gauss-Markov bias instability
-    # that the stated RRW stands for): a MEMS and a fibre-optic gyro
-    from orbcal.scenario import build_params, load_scenario
+    # that the stated RRW stands for): the paper's MEMS gyro, a better MEMS, a fibre-optic gyro
+    from orbcal.scenario import build_params, load_scenario, scenario_from_dict
     from orbcal.sim.output import write_simulation
     from orbcal.sim.simulator import simulate
     from orbcal.telemetry.reader import read_dataset
 
-    folder = write_simulation(simulate(build_params(load_scenario(name))), tmp_path / name, fmt="parquet")
+    sc = load_scenario(name)
+    if gyro:
+        d = sc.model_dump()
+        d["gyro"].update(gyro)
+        sc = scenario_from_dict(d)
+    folder = write_simulation(simulate(build_params(sc)), tmp_path / name, fmt="parquet")
     ds = read_dataset(folder)
     res = calibrate_batch(ds)
     assert np.all(np.abs(z_scores(res, ds.truth)) < 3.0)
