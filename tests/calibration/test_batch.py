@@ -169,11 +169,13 @@ def test_gaps_and_irregular_sampling():
     assert np.all((ratio > 1 / 1.2) & (ratio < 1.2))
 
 
-def test_stated_star_latency_is_applied():
+def test_stated_star_latency_is_applied_once():
+    # the reader has already shifted star.t to the measurement instants (Dataset.star_latency_s
+    # is for the record); the estimator must not shift them again
     ds = dataset(42)
-    late = dataclasses.replace(ds, star=StarStream(t=ds.star.t + 0.05, q_IS=ds.star.q_IS), star_latency_s=0.05)
+    late = dataclasses.replace(ds, star_latency_s=0.05)
     res = calibrate_batch(late)
-    ref = calibrate_batch(ds)  # the same samples with their true time tags
+    ref = calibrate_batch(ds)  # the same samples at the same instants
     np.testing.assert_allclose(res.bias_G, ref.bias_G, rtol=0, atol=1e-6 * ref.bias_sigma.min())
     np.testing.assert_allclose(res.M, ref.M, rtol=0, atol=1e-6 * ref.M_sigma.min())
 

@@ -218,8 +218,8 @@ def test_irregular_star_sampling_and_latency():
     irregular = dataclasses.replace(ds, star=star)
     r = calibrate_paper(irregular)["paper"]
     _check_targets(r)
-    # a star tracker whose time tags are 0.15 s late, with the latency stated: the same result
-    late = dataclasses.replace(irregular, star=dataclasses.replace(star, t=star.t + 0.15), star_latency_s=0.15)
+    # a stated latency is removed by the reader (star.t are measurement instants): not again here
+    late = dataclasses.replace(irregular, star_latency_s=0.15)
     r2 = calibrate_paper(late)["paper"]
     np.testing.assert_allclose(r2.bias_G, r.bias_G, rtol=0, atol=1e-12)
     np.testing.assert_allclose(r2.M, r.M, rtol=0, atol=1e-9)

@@ -169,3 +169,40 @@ def test_data_that_cannot_determine_M_give_large_sigma_and_warnings(tmp_path):
     for j in (1, 2):
         assert pap["misalignment"][0][j] == 0.0 and pap["misalignment_sigma"][0][j] == pytest.approx(0.1)
         assert any(f"column {j} of δΨ not determined" in w for w in pap["warnings"])
+
+
+def test_stated_star_latency_is_removed_once_end_to_end(tmp_path):
+    """A star tracker whose time tags are 0.5 s late, with ``star_latency_s = 0.5`` stated:
+    every method, the bound and the filter give what the on-time tags give. (The reader
+    shifts the tags to the measurement instants; the estimators once shifted them again.)"""
+    import pyarrow as pa
+    import pyarrow.csv as pc
+
+    on_time, late = tmp_path / "on_time", tmp_path / "late"
+    assert runner.invoke(app, ["simulate", "paper", "--out", str(on_time)]).exit_code == 0
+    shutil.copytree(on_time, late)
+    star = pc.read_csv(late / "star.csv")
+    star = star.set_column(0, "t", pa.compute.add(star["t"], 0.5))
+    pc.write_csv(star, late / "star.csv")
+    meta = json.loads((late / "meta.json").read_text())
+    meta["star_latency_s"] = 0.5
+    (late / "meta.json").write_text(json.dumps(meta))
+    docs, filt = [], []
+    for d in (on_time, late):
+        res = runner.invoke(app, ["calibrate", str(d), "--out", str(d / "cal"), "--no-report"])
+        assert res.exit_code == 0, res.output
+        docs.append(json.loads((d / "cal" / "calibration.json").read_text()))
+        res = runner.invoke(app, ["filter", str(d), "--out", str(d / "f")])
+        assert res.exit_code == 0, res.output
+        filt.append(pc.read_csv(d / "f" / "filter.csv"))
+    ref, got = docs
+    for name in ("batch", "paper", "ekf"):
+        a, b = ref["per_method"][name], got["per_method"][name]
+        np.testing.assert_allclose(b["gyro_bias"], a["gyro_bias"], rtol=0, atol=1e-3 * min(a["gyro_bias_sigma"]))
+        np.testing.assert_allclose(b["gyro_matrix"], a["gyro_matrix"], rtol=0,
+                                   atol=1e-3 * np.min(a["gyro_matrix_sigma"]))
+    np.testing.assert_allclose(got["crlb"]["gyro_bias_sigma"], ref["crlb"]["gyro_bias_sigma"], rtol=1e-6)
+    t = filt[0]["t"].to_numpy()
+    settled = t > 600.0  # after the filter's start-up
+    for c in ("q0", "q1", "q2", "q3", "bx", "by", "bz"):
+        np.testing.assert_allclose(filt[1][c].to_numpy()[settled], filt[0][c].to_numpy()[settled], rtol=0, atol=1e-9)

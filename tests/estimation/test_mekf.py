@@ -364,7 +364,7 @@ def _dataset(kind="rate", seed=3, spec=True, outliers=(), latency=0.0):
     q_IS = qmul(qmul(Q_TRUE[I_STAR_DS], Q_BS), quat_exp(rng.normal(size=(len(I_STAR_DS), 3)) * SIG_S))
     for j in outliers:
         q_IS[j] = qmul(q_IS[j], quat_exp(np.array([0.1, -0.02, 0.0])))
-    star = StarStream(T_FINE[I_STAR_DS] + latency, q_IS)
+    star = StarStream(T_FINE[I_STAR_DS], q_IS)  # measurement instants: the reader removed the latency
     sp = SensorSpec(gyro_arw=SIGMA_V, star_sigma=SIG_S) if spec else SensorSpec()
     return Dataset(gyro, star, q_BG=Q_BG, q_BS=Q_BS, spec=sp, star_latency_s=latency)
 
@@ -421,7 +421,7 @@ def test_filter_dataset_estimates_noise_without_specs():
     assert np.max(np.abs(err[len(err) // 2:])) < 0.5 * SIG_S[0]
 
 
-def test_filter_dataset_removes_star_latency():
+def test_filter_dataset_does_not_remove_star_latency_twice():
     ref = filter_dataset(_dataset(), _calibration())
     late = filter_dataset(_dataset(latency=0.05), _calibration())
     np.testing.assert_allclose(late["t_star"], ref["t_star"], atol=1e-12)

@@ -269,7 +269,7 @@ class BatchCalibrator:
         t_g, data, kind = _gyro_input(ds)
         if t_g.size < 3:
             raise DatasetError(f"{ds.source or 'dataset'}: fewer than 3 gyro samples")
-        t_s = np.ascontiguousarray(np.asarray(ds.star.t, float) - float(ds.star_latency_s))
+        t_s = np.ascontiguousarray(np.asarray(ds.star.t, float))  # latency removed by the reader
         q_meas = np.ascontiguousarray(np.asarray(ds.star.q_IS, float))
         C_GS = ds.C_GS
         pb = (t_g, np.ascontiguousarray(data), kind, t_s, q_meas, C_GS)

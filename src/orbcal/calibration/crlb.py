@@ -170,6 +170,6 @@ def crlb_for_dataset(ds, calibration_or_truth, *, noise=None):
         noise = {"gyro_arw": ds.spec.gyro_arw, "gyro_rrw": ds.spec.gyro_rrw, "star_sigma": ds.spec.star_sigma}
     if noise["gyro_arw"] is None or noise["star_sigma"] is None:
         raise DatasetError(f"{ds.source or 'dataset'}: the bound needs gyro_arw and star_sigma")
-    t_s = np.asarray(ds.star.t, float) - float(ds.star_latency_s)
+    t_s = np.asarray(ds.star.t, float)  # measurement instants (latency removed by the reader)
     return crlb_from_trajectory(t_g, w_S, t_s, noise["star_sigma"], float(noise["gyro_arw"]),
                                 float(noise["gyro_rrw"] or 0.0), M)

@@ -216,7 +216,7 @@ class CalibrationKalmanFilter:
         t_g, raw, inc = _gyro_input(ds)
         if t_g.size < 3:
             raise DatasetError(f"{ds.source or 'dataset'}: fewer than 3 gyro samples")
-        t_s = np.ascontiguousarray(np.asarray(ds.star.t, float) - float(ds.star_latency_s))
+        t_s = np.ascontiguousarray(np.asarray(ds.star.t, float))  # latency removed by the reader
         q_meas = np.ascontiguousarray(np.asarray(ds.star.q_IS, float))
         C_GS = np.asarray(ds.C_GS, float)
         cum = _gyro_angle(t_g, raw, inc)

@@ -115,8 +115,8 @@ def filter_dataset(ds, calib=None, *, sigma_v=None, sigma_u=None, gate=DEFAULT_G
     ----------
     ds : orbcal.telemetry.dataset.Dataset
         Rate or increment gyro (increments are used as the mean rate of each interval,
-        ``ds.gyro.rates()``) and star-tracker attitudes ``q_IS``; ``ds.star_latency_s``
-        is subtracted from the star time tags.
+        ``ds.gyro.rates()``) and star-tracker attitudes ``q_IS`` at their measurement
+        instants ``ds.star.t`` (the reader has removed ``star_latency_s`` from the tags).
     calib : orbcal.calibration.result.CalibrationResult or None
         ``b`` and ``M`` to correct the gyro; None uses the nominal ``M = C_GS``, ``b = 0``.
     sigma_v : float, optional
@@ -151,7 +151,7 @@ def filter_dataset(ds, calib=None, *, sigma_v=None, sigma_u=None, gate=DEFAULT_G
     t_g, omega_B, M_inv, C_BS = _corrected_gyro(ds, calib)
     if len(t_g) < 2:
         raise DatasetError(f"{ds.source or 'dataset'}: fewer than 2 gyro samples")
-    t_s = np.asarray(ds.star.t, dtype=float) - float(ds.star_latency_s)
+    t_s = np.asarray(ds.star.t, dtype=float)  # measurement instants (latency removed by the reader)
     q_IS = np.asarray(ds.star.q_IS, dtype=float)
     in_span = np.flatnonzero((t_s >= t_g[0]) & (t_s <= t_g[-1]))
     if len(in_span) == 0:

@@ -68,7 +68,9 @@ class GyroStream:
 
 @dataclass(frozen=True)
 class StarStream:
-    """Star-tracker attitudes ``q_IS`` (unit, sign-continuous), times (s), strictly increasing."""
+    """Star-tracker attitudes ``q_IS`` (unit, sign-continuous) at their measurement instants
+    ``t`` (s, strictly increasing): a file's time tags minus ``star_latency_s``, which the
+    reader has removed; estimators use ``t`` as it is."""
 
     t: np.ndarray
     q_IS: np.ndarray
@@ -111,7 +113,7 @@ class Dataset:
     q_BG: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
     q_BS: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
     spec: SensorSpec = field(default_factory=SensorSpec)
-    star_latency_s: float = 0.0
+    star_latency_s: float = 0.0  # as stated in meta.json, for the record: star.t has it removed
     epoch: str | None = None
     rejected_gyro_samples: int = 0
     rejected_star_samples: int = 0

@@ -2,7 +2,8 @@
 
 1. Gyro increments (:func:`~orbcal.calibration.paper.propagate.gyro_increments`) and the
    nominal mounting ``C_SG``.
-2. Star times corrected for the stated latency (``t − star_latency_s``).
+2. Star times: the measurement instants of ``Dataset.star.t`` (the reader has already
+   removed the stated ``star_latency_s`` from the file's tags).
 3. Star outliers: each star sample is compared with its ``±2`` neighbours carried to its
    time by the gyro (:func:`~orbcal.calibration.paper.propagate.relative_gate_kernel`);
    a sample whose median disagreement exceeds ``n_sigma`` robust σ on any axis (and at least
@@ -112,7 +113,7 @@ def prepare(ds, *, n_sigma_outlier=8.0, settling_time_s=DEFAULT_SETTLING_S, damp
     if len(t_g) < 10:
         raise DatasetError(f"gyro: {len(t_g)} samples; the paper's methods need at least 10")
     phi_S = compensate(t_g, phi_G, C_GS.T)
-    t_s = np.asarray(ds.star.t, float) - float(ds.star_latency_s or 0.0)
+    t_s = np.asarray(ds.star.t, float)  # measurement instants: the reader removed the latency
     q_IS = np.asarray(ds.star.q_IS, float)
     inside = (t_s >= t_g[0]) & (t_s <= t_g[-1])
     if inside.sum() < 10:
