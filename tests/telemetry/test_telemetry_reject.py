@@ -246,6 +246,13 @@ def test_single_increment_row(tmp_path):
     rejects(make(tmp_path, gyro=gyro), "gyro.csv", "at least 2 usable increment rows")
 
 
+def test_increment_rows_none_consecutive(tmp_path):
+    # rows 0 and 2 kept, row 1 dropped: row 2's interval has no start in the data, and no
+    # neighbouring interval to bridge it from (was a ValueError from np.interp: exit 1)
+    gyro = "t,dthx,dthy,dthz,valid\n0,0,0,0,1\n1,x,0,0,0\n2,1e-3,0,0,1\n"
+    rejects(make(tmp_path, gyro=gyro), "gyro.csv", "no usable gyro data", "2 consecutive", "line 4")
+
+
 # ---- meta.json --------------------------------------------------------------------------------
 
 

@@ -121,6 +121,11 @@ def gyro_stream(tab: RawTable) -> tuple[GyroStream, int, list[str]]:
     rows = np.flatnonzero(keep)
     restart = np.concatenate([[False], np.diff(rows) > 1])
     gaps = int(np.count_nonzero(restart))
+    if gaps == n_kept - 1:  # no interval left whose start is in the data: nothing to bridge from
+        raise DatasetError(
+            f"{tab.name}: no usable gyro data, expected at least 2 consecutive usable increment rows "
+            f"(every kept row follows a dropped one, from {tab.where(int(rows[1]))} on)"
+        )
     if gaps:
         warnings.append(
             f"{tab.name}: {gaps} increment row(s) follow dropped rows: their intervals are bridged "
