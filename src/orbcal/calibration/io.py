@@ -56,6 +56,22 @@ def _array(doc, key, shape, path):
     return a
 
 
+def _sigma(doc, key, shape, path):
+    s = _array(doc, key, shape, path)
+    if np.any(s < 0):
+        raise CalibrationFileError(f"{path}: key '{key}' must be non-negative (1σ), got {s.ravel().min():g}")
+    return s
+
+
+def _covariance(C, path):
+    """A 12x12 covariance: symmetric and positive semi-definite (to rounding)."""
+    scale = float(np.max(np.abs(C))) or 1.0
+    sym = 0.5 * (C + C.T)
+    if np.max(np.abs(C - C.T)) > 1e-9 * scale or np.linalg.eigvalsh(sym).min() < -1e-9 * scale:
+        raise CalibrationFileError(f"{path}: key 'covariance' must be a symmetric positive semi-definite 12x12 matrix")
+    return sym
+
+
 def read_calibration(path, method: str | None = None) -> CalibrationResult:
     """A :class:`CalibrationResult` from a ``calibration.json`` (the headline method, or
     ``method`` from ``per_method``). Files from other tools need only the contract's keys."""
@@ -64,6 +80,8 @@ def read_calibration(path, method: str | None = None) -> CalibrationResult:
         doc = json.loads(path.read_text())
     except FileNotFoundError:
         raise CalibrationFileError(f"{path}: no such file") from None
+    except OSError as e:  # a folder, no permission, an I/O error
+        raise CalibrationFileError(f"{path}: cannot read the file ({e.strerror or e})") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise CalibrationFileError(f"{path}: not JSON ({e})") from None
     if not isinstance(doc, dict):
@@ -72,6 +90,8 @@ def read_calibration(path, method: str | None = None) -> CalibrationResult:
     block = doc
     if method is not None and method != name:
         per = doc.get("per_method", {})
+        if not isinstance(per, dict):
+            raise CalibrationFileError(f"{path}: key 'per_method' must be an object of method blocks")
         if method not in per:
             raise CalibrationFileError(f"{path}: no method '{method}' under per_method (has {sorted(per)})")
         block, name = per[method], method
@@ -80,10 +100,10 @@ def read_calibration(path, method: str | None = None) -> CalibrationResult:
     if abs(np.linalg.det(M)) < 1e-6:
         raise CalibrationFileError(f"{path}: key 'gyro_matrix' is singular")
     if "covariance" in block:
-        cov = _array(block, "covariance", (12, 12), path)
+        cov = _covariance(_array(block, "covariance", (12, 12), path), path)
     else:
-        sb = _array(block, "gyro_bias_sigma", (3,), path) if "gyro_bias_sigma" in block else np.full(3, 1e-3)
-        sM = _array(block, "gyro_matrix_sigma", (3, 3), path) if "gyro_matrix_sigma" in block else np.full((3, 3), 1e-2)
+        sb = _sigma(block, "gyro_bias_sigma", (3,), path) if "gyro_bias_sigma" in block else np.full(3, 1e-3)
+        sM = _sigma(block, "gyro_matrix_sigma", (3, 3), path) if "gyro_matrix_sigma" in block else np.full((3, 3), 1e-2)
         cov = np.diag(np.concatenate([sb, sM.ravel()]) ** 2)
     C_GS = _array(doc, "C_GS", (3, 3), path) if "C_GS" in doc else np.eye(3)
     return CalibrationResult(name, b, M, cov, C_GS, warnings=list(block.get("warnings", [])))
