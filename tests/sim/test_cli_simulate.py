@@ -92,6 +92,12 @@ def test_paper_dataset_passes_the_independent_contract_check(tmp_path):
     ("[gyro]\nbias_rad_s = [1.0, 2.0]\n", "gyro.bias_rad_s"),
     ("[gyro]\nrate_hz = 7.0\n", "gyro.rate_hz"),
     ("[[manoeuvres]]\ntype = \"spin\"\n", "manoeuvres.0.type"),
+    # inf passed the range checks and ended in an OverflowError or an endless loop (exit 1 or a hang)
+    ("[[manoeuvres]]\ntype = \"hold\"\nduration_s = inf\n", "manoeuvres.0.duration_s"),
+    ("[simulation]\nduration_s = inf\n[[manoeuvres]]\ntype = \"hold\"\nduration_s = 1.0\n", "simulation.duration_s"),
+    ("[gyro]\narw_deg_per_sqrt_h = inf\n[[manoeuvres]]\ntype = \"hold\"\nduration_s = 1.0\n",
+     "gyro.arw_deg_per_sqrt_h"),
+    ("[gyro]\narw_deg_per_sqrt_h = 0.1\n", "nothing to simulate"),  # no manoeuvres: was a ValueError, exit 1
 ])
 def test_bad_scenarios_exit_2_naming_the_key(tmp_path, patch, key):
     sc = _write(tmp_path, patch)
@@ -106,6 +112,14 @@ def test_not_toml_and_missing_file_exit_2(tmp_path):
     assert runner.invoke(app, ["simulate", str(sc), "--out", str(tmp_path / "d")]).exit_code == 2
     assert runner.invoke(app, ["simulate", str(tmp_path / "none.toml"), "--out", str(tmp_path / "d")]).exit_code == 2
     assert runner.invoke(app, ["simulate", "no_such_builtin", "--out", str(tmp_path / "d")]).exit_code == 2
+    assert runner.invoke(app, ["simulate", str(tmp_path), "--out", str(tmp_path / "d")]).exit_code == 2  # a folder
+
+
+@pytest.mark.parametrize("duration", ["nan", "inf", "0"])
+def test_duration_not_finite_and_positive_exits_2(tmp_path, duration):
+    # --duration nan passed "duration <= 0" and looped for ever repeating the manoeuvres
+    res = runner.invoke(app, ["simulate", "paper", "--out", str(tmp_path / "d"), "--duration", duration])
+    assert res.exit_code == 2 and "--duration" in res.stderr
 
 
 def test_simulate_as_a_real_subprocess(tmp_path):

@@ -1,5 +1,6 @@
 """``orbcal simulate``: a scenario (file or built-in) to a telemetry dataset with truth."""
 
+import math
 import time
 from enum import StrEnum
 from pathlib import Path
@@ -31,8 +32,8 @@ def simulate_command(
     from orbcal.sim.output import write_simulation
     from orbcal.sim.simulator import simulate
 
-    if duration is not None and duration <= 0:
-        raise OrbcalInputError(f"--duration: must be > 0 s, got {duration}")
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise OrbcalInputError(f"--duration: must be a finite number > 0 s, got {duration}")
     params = build_params(load_scenario(scenario))
     t0 = time.perf_counter()
     with progress_bar("simulating") as update:

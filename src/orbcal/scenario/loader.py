@@ -44,7 +44,10 @@ def load_scenario(name_or_path) -> Scenario:
     if p.suffix == ".toml" or p.exists():
         if not p.exists():
             raise ScenarioError(f"{s}: no such scenario file")
-        text = p.read_bytes()
+        try:
+            text = p.read_bytes()
+        except OSError as err:  # a folder, no permission
+            raise ScenarioError(f"{s}: cannot read the scenario file ({err.strerror or err})") from None
         source = p.name
     elif s in builtin_names():
         text = (resources.files("orbcal.scenario") / "builtin" / f"{s}.toml").read_bytes()

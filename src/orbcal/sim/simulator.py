@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from orbcal.attitude.quaternion import dcm_from_quat, sign_continuous
+from orbcal.errors import ScenarioError
 from orbcal.estimation.mekf import WORK_SHAPE
 from orbcal.guidance.segments import SegmentTable, build_segments
 from orbcal.scenario.builder import SimParams, manoeuvre_list
@@ -174,10 +175,13 @@ def simulate(params: SimParams, *, seed: int | None = None, duration: float | No
     sc = params.scenario
     seed = sc.simulation.seed if seed is None else int(seed)
     until = duration if duration is not None else sc.simulation.duration_s
+    if until is not None and not (np.isfinite(until) and until > 0):
+        raise ScenarioError(f"scenario {sc.name!r}: the duration must be a finite number > 0 s, got {until}")
     segs = build_segments(manoeuvre_list(sc), params.q_IB0, until=until)
     T = segs.t_end if until is None else float(until)
     if T <= 0:
-        raise ValueError("nothing to simulate: no manoeuvres and no duration")
+        raise ScenarioError(f"scenario {sc.name!r}: nothing to simulate: no manoeuvres and no "
+                            "simulation.duration_s")
     dt = params.dt
     n_steps = int(round(T / dt))
     n_gyro = n_steps // params.n_g + 1
