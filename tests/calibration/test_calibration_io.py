@@ -62,5 +62,15 @@ def test_a_folder_is_rejected_not_an_internal_error(tmp_path):
         read_calibration(tmp_path)
 
 
+def test_the_headline_keeps_its_full_covariance(tmp_path):
+    # the top level holds only the σ; the headline's block under per_method the covariance
+    # with its correlations, which reading the headline once dropped
+    def correlate(doc):
+        for blk in doc["per_method"].values():
+            blk["covariance"][0][1] = blk["covariance"][1][0] = 0.5e-12
+    cal = read_calibration(_file(tmp_path, correlate))
+    assert cal.method == "batch" and cal.covariance[0, 1] == pytest.approx(0.5e-12)
+
+
 def test_the_written_file_is_json(tmp_path):
     assert json.loads(_file(tmp_path).read_text())["method"] == "batch"

@@ -88,6 +88,12 @@ def read_calibration(path, method: str | None = None) -> CalibrationResult:
         raise CalibrationFileError(f"{path}: expected a JSON object")
     name = doc.get("method", "unknown")
     block = doc
+    per = doc.get("per_method")
+    if (method is None or method == name) and isinstance(per, dict) and isinstance(per.get(name), dict) \
+            and "covariance" not in doc and "covariance" in per[name] \
+            and per[name].get("gyro_bias") == doc.get("gyro_bias") \
+            and per[name].get("gyro_matrix") == doc.get("gyro_matrix"):
+        block = per[name]  # the headline's own block: the same values, with the full covariance
     if method is not None and method != name:
         per = doc.get("per_method", {})
         if not isinstance(per, dict):
