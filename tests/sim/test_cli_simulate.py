@@ -132,3 +132,13 @@ def test_simulate_as_a_real_subprocess(tmp_path):
     bad = subprocess.run([str(exe), "simulate", str(sc) + ".missing.toml", "--out", str(tmp_path / "e")],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1
+
+
+def test_an_out_path_that_cannot_be_written_exits_2(tmp_path):
+    # --out naming a file: was FileExistsError, exit 1 ("internal error")
+    (tmp_path / "f").write_text("")
+    for out in (tmp_path / "f", tmp_path / "f" / "d"):
+        res = runner.invoke(app, ["simulate", "paper", "--out", str(out), "--duration", "10"])
+        assert res.exit_code == 2, res.output
+        msg = res.stderr.strip()
+        assert str(tmp_path / "f") in msg and "\n" not in msg and "Traceback" not in msg

@@ -21,7 +21,8 @@ err_console = Console(stderr=True, highlight=False)
 
 
 def guarded(fn):
-    """Run a command body: bad input -> one line on stderr and exit 2; a bug -> exit 1.
+    """Run a command body: bad input (or a file path the system refuses) -> one line on
+    stderr and exit 2; a bug -> exit 1.
 
     ``ORBCAL_DEBUG=1`` shows the traceback of an internal error.
     """
@@ -40,6 +41,9 @@ def guarded(fn):
         except Exception as e:  # noqa: BLE001 - the last line of defence
             if os.environ.get("ORBCAL_DEBUG"):
                 raise
+            if isinstance(e, OSError) and e.filename is not None:  # a path the system refuses (--out a file)
+                err_console.print(f"orbcal: error: {e.filename}: {e.strerror or e}", markup=False, soft_wrap=True)
+                raise typer.Exit(EXIT_BAD_INPUT) from None
             err_console.print(f"orbcal: internal error: {type(e).__name__}: {e} "
                               "(set ORBCAL_DEBUG=1 for the traceback)", markup=False, soft_wrap=True)
             raise typer.Exit(EXIT_INTERNAL) from None
