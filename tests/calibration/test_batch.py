@@ -135,7 +135,9 @@ def test_outliers_are_rejected_counted_and_do_not_bias():
     ds_bad = dataclasses.replace(ds, star=StarStream(t=ds.star.t, q_IS=q))
     res = calibrate_batch(ds_bad)
     assert res.diagnostics["rejected_star_samples"] == clean.diagnostics["rejected_star_samples"] + len(bad)
-    assert res.diagnostics["data"]["rejected_star_samples"] == res.diagnostics["rejected_star_samples"]
+    from orbcal.calibration.run import data_block
+
+    assert data_block(ds_bad, res)["rejected_star_samples"] == res.diagnostics["rejected_star_samples"]
     shift = np.concatenate([res.bias_G - clean.bias_G, (res.M - clean.M).ravel()]) / np.sqrt(
         np.diag(clean.covariance))
     assert np.all(np.abs(shift) < 0.1)

@@ -159,7 +159,9 @@ def test_outliers_are_gated_and_counted():
     st = r.diagnostics["star_status"]
     rejected = np.isin(st, (_ekf_kernels.STATUS_REJECTED, _ekf_kernels.STATUS_SCREENED))
     assert set(idx) <= set(np.flatnonzero(rejected))
-    assert r.diagnostics["data"]["rejected_star_samples"] == n
+    from orbcal.calibration.run import data_block
+
+    assert data_block(bad, r)["rejected_star_samples"] == bad.rejected_star_samples + n
     assert any("rejected as outliers" in w for w in r.warnings)
     assert np.all(np.abs(r.bias_G - clean.bias_G) < 0.1 * clean.bias_sigma)
     assert np.all(np.abs(r.M - clean.M) < 0.1 * clean.M_sigma)

@@ -325,8 +325,6 @@ class BatchCalibrator:
         if acc.sum() > 100 and not 0.5 < nis_mean / 3.0 < 2.0:
             warnings.append(f"batch: mean NIS {nis_mean:.2f} (expected 3): the noise levels do not fit "
                             "the data")
-        data = ds.data_summary()
-        data["rejected_star_samples"] = int(data["rejected_star_samples"]) + n_rej
         diag = {
             "iterations": len(log), "steps_sigma": log, "converged": converged,
             "rejected_star_samples": n_rej, "used_star_samples": int(acc.sum() + np.sum(status == 3)),
@@ -335,7 +333,7 @@ class BatchCalibrator:
             "normalised_residual_rms": np.sqrt(np.mean(nu**2 / S, axis=0)).tolist() if acc.any() else nan3,
             "nis_mean": nis_mean, "noise": noise.as_dict(), "jacobian_window_s": _r.WINDOW_S,
             "prior": {"sigma_b": self.prior_sigma_b, "sigma_M": self.prior_sigma_M},
-            "span_s": res["span"], "data": data,
+            "span_s": res["span"],
         }
         if noise.rrw > 0:
             diag["bias_end_G"] = (b - res["dp"][:3] + res["x"][3:6]).tolist()

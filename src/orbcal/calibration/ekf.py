@@ -285,8 +285,6 @@ class CalibrationKalmanFilter:
         h = res["hist"]
         hist = {"t": res["hist_t"], "bias_G": h[:, 0:3], "M": h[:, 3:12].reshape(-1, 3, 3),
                 "bias_sigma": h[:, 12:15], "M_sigma": h[:, 15:24].reshape(-1, 3, 3)}
-        data = ds.data_summary()
-        data["rejected_star_samples"] = int(data["rejected_star_samples"]) + n_rej
         nan3 = [float("nan")] * 3
         diag = {
             "history": hist, "star_status": status, "rejected_star_samples": n_rej, "screened_star_samples": n_screen,
@@ -297,7 +295,7 @@ class CalibrationKalmanFilter:
             "noise": noise.as_dict(), "passes": passes,
             "prior": {"sigma_b": self.prior_sigma_b, "sigma_M": self.prior_sigma_M},
             "misalignment_process_noise": np.asarray(self.misalignment_process_noise, float).tolist(),
-            "attitude_sigma_rad": np.sqrt(np.diag(P)[:3]).tolist(), "data": data,
+            "attitude_sigma_rad": np.sqrt(np.diag(P)[:3]).tolist(),
         }
         return CalibrationResult("ekf", res["b"].copy(), res["M"].copy(), cov, ds.C_GS, warnings=warnings,
                                  diagnostics=diag)
