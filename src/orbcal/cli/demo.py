@@ -54,7 +54,7 @@ def demo_command(
     console.print("3/4 closed loop: slew and hold, without and with compensation", markup=False)
     cl, runs = run_closed_loop(params, results[head], seed=sim.seed)
     cl["provenance"] = prov
-    (out / "closed_loop.json").write_text(json.dumps(cl, indent=2))
+    (out / "closed_loop.json").write_text(json.dumps(cl, indent=2, allow_nan=False))
     print_closed_loop_table(console, cl)
     if report:
         from orbcal.report.html import write_report

@@ -57,6 +57,14 @@ def print_calibration_table(console, results: dict, truth=None, *, headline=None
     console.print(tab)
 
 
+def _times(x):
+    return "—" if x is None else f"{x:.1f}x"
+
+
+def _settle(m):
+    return f"{m['settling_time_s']:.1f}" + ("" if m.get("settled", True) else " (never)")
+
+
 def print_closed_loop_table(console, cl: dict):
     """The closed-loop metrics, both runs and the improvement."""
     tab = Table(title="closed loop: slew and hold (truth against command, over the hold)")
@@ -66,10 +74,10 @@ def print_closed_loop_table(console, cl: dict):
     tab.add_column("improvement", justify="right")
     u, c = cl["uncompensated"], cl["compensated"]
     tab.add_row("pointing RMS (″)", f"{u['pointing_error_rms_rad'] / ARCSEC:.1f}",
-                f"{c['pointing_error_rms_rad'] / ARCSEC:.1f}", f"{cl['improvement']['pointing']:.1f}x")
+                f"{c['pointing_error_rms_rad'] / ARCSEC:.1f}", _times(cl['improvement']['pointing']))
     tab.add_row("pointing max (″)", f"{u['pointing_error_max_rad'] / ARCSEC:.1f}",
                 f"{c['pointing_error_max_rad'] / ARCSEC:.1f}", "")
     tab.add_row("rate RMS (°/h)", f"{u['rate_error_rms_rad_s'] / DEG_PER_H:.2f}",
-                f"{c['rate_error_rms_rad_s'] / DEG_PER_H:.2f}", f"{cl['improvement']['rate']:.1f}x")
-    tab.add_row("settling (s)", f"{u['settling_time_s']:.1f}", f"{c['settling_time_s']:.1f}", "")
+                f"{c['rate_error_rms_rad_s'] / DEG_PER_H:.2f}", _times(cl['improvement']['rate']))
+    tab.add_row(f"settling into {u['settling_band_rad'] / ARCSEC:.0f}″ (s)", _settle(u), _settle(c), "")
     console.print(tab)

@@ -166,7 +166,8 @@ def closed_loop_table(closed_loop):
     spec = [("pointing_error_rms_rad", "pointing error RMS (arcsec)", ARCSEC, "rad", "pointing"),
             ("pointing_error_max_rad", "pointing error max (arcsec)", ARCSEC, "rad", None),
             ("rate_error_rms_rad_s", "rate error RMS (arcsec/s = °/h)", ARCSEC, "rad/s", "rate"),
-            ("settling_time_s", "settling time (s)", 1.0, None, None),
+            ("settling_time_s", f"settling time into {float(u.get('settling_band_rad', 0)) / ARCSEC:.0f}″ (s)",
+             1.0, None, None),
             ("pointing_error_abs_rms_rad", "pointing error RMS incl. star-tracker mounting error (arcsec)",
              ARCSEC, "rad", None)]
     rows = []
@@ -176,8 +177,10 @@ def closed_loop_table(closed_loop):
         cells = [Cell(label)]
         for d in (u, c):
             x = float(d[key])
-            cells.append(Cell(f"{x / scale:.4g}", (f"{x:.3e} {si}",) if si else ()))
-        cells.append(Cell(f"{float(imp[ikey]):.1f} ×", cls="head") if ikey in imp else Cell("—"))
+            never = key == "settling_time_s" and d.get("settled") is False
+            cells.append(Cell(f"{x / scale:.4g}" + (" (never)" if never else ""), (f"{x:.3e} {si}",) if si else ()))
+        ok = imp.get(ikey) is not None
+        cells.append(Cell(f"{float(imp[ikey]):.1f} ×", cls="head") if ok else Cell("—"))
         rows.append(cells)
     exp = closed_loop.get("experiment") or {}
     parts = [f"calibration applied: {closed_loop['calibration_method']}"] if "calibration_method" in closed_loop \

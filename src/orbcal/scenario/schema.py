@@ -170,6 +170,8 @@ class ClosedLoop(_Strict):
     rate_deg_s: Pos = 1.0
     accel_deg_s2: Pos = 0.1
     hold_s: Pos = 300.0
+    settle_band_arcsec: Pos = 60.0  # the pointing tolerance the settling time is measured against
+    settle_window_s: Pos = 5.0  # the trailing window of the running RMS pointing error
 
 
 class Scenario(_Strict):

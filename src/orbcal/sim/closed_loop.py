@@ -13,8 +13,9 @@ the body frame as the star tracker realises it (``q_IS,true ⊗ conj(q_BS nomina
 star tracker's own mounting error is invisible to any gyro-versus-star-tracker calibration,
 so it is left out of both runs alike (``pointing_error_abs_*`` keeps it in, for reference).
 Settling time: from the start of the hold until the pointing error's running RMS over the
-trailing 2 s first comes within twice its RMS over the second half of the hold (a noise
-floor, not a fixed tolerance: both runs are judged against their own steady state).
+trailing ``settle_window_s`` (5 s) stays within the pointing tolerance ``settle_band_arcsec``
+(60″, a typical Earth-observation requirement; scenario ``[closed_loop]``); a run that is
+still outside at the end of the hold reports the whole hold and ``"settled": false``.
 """
 
 import numpy as np
@@ -23,10 +24,10 @@ from orbcal.attitude.quaternion import attitude_error, qconj, qmul
 from orbcal.calibration.result import CalibrationResult
 from orbcal.scenario.builder import SimParams, build_params
 from orbcal.sim.simulator import OnboardCorrection, SimResult, simulate
+from orbcal.units import ARCSEC
 
 __all__ = ["experiment_params", "run_closed_loop", "hold_metrics", "error_series"]
 
-SETTLE_WINDOW_S = 2.0
 
 
 def experiment_params(params: SimParams) -> SimParams:
@@ -72,22 +73,31 @@ def hold_metrics(r: SimResult) -> dict:
     e_abs = errs["pointing_error_abs_rad"][hold]
     we = errs["rate_error_rad_s"][hold]
     t = r.t_gyro[hold]
-    late = t >= t_hold + 0.5 * (t[-1] - t_hold)
-    band = 2.0 * np.sqrt(np.mean(e[late] ** 2))
-    n_win = max(1, int(round(SETTLE_WINDOW_S * p.gyro_hz)))
-    c = np.concatenate([[0.0], np.cumsum(e**2)])
-    k = np.arange(e.size)
+    cl = p.scenario.closed_loop
+    band = cl.settle_band_arcsec * ARCSEC
+    n_win = max(1, int(round(cl.settle_window_s * p.gyro_hz)))
+    # the running RMS over the trailing window, reaching back into the slew
+    e_all = errs["pointing_error_rad"]
+    c = np.concatenate([[0.0], np.cumsum(e_all**2)])
+    k = np.arange(e_all.size)
     lo = np.maximum(0, k - n_win + 1)
-    run_rms = np.sqrt((c[k + 1] - c[lo]) / (k + 1 - lo))  # trailing window
-    inside = np.nonzero(run_rms <= band)[0]
-    settle = float(t[inside[0]] - t_hold) if inside.size else float(t[-1] - t_hold)
+    run_rms = np.sqrt((c[k + 1] - c[lo]) / (k + 1 - lo))[hold]
+    outside = np.nonzero(run_rms > band)[0]
+    settled = not (outside.size and outside[-1] == run_rms.size - 1)
+    if not outside.size:
+        settle = 0.0
+    elif settled:
+        settle = float(t[outside[-1] + 1] - t_hold)
+    else:
+        settle = float(t[-1] - t_hold)  # never within the band: the whole hold
     return {
         "pointing_error_rms_rad": float(np.sqrt(np.mean(e**2))),
         "pointing_error_max_rad": float(e.max()),
         "rate_error_rms_rad_s": float(np.sqrt(np.mean(we**2))),
         "settling_time_s": settle,
-        "pointing_error_abs_rms_rad": float(np.sqrt(np.mean(e_abs**2))),
+        "settled": bool(settled),
         "settling_band_rad": float(band),
+        "pointing_error_abs_rms_rad": float(np.sqrt(np.mean(e_abs**2))),
     }
 
 
@@ -99,12 +109,15 @@ def run_closed_loop(params: SimParams, calibration: CalibrationResult, *, seed: 
     corr = OnboardCorrection(M=np.asarray(calibration.M, float), b=np.asarray(calibration.bias_G, float))
     comp = simulate(exp, seed=seed, knowledge="kalman", correction=corr)
     mu, mc = hold_metrics(raw), hold_metrics(comp)
+    def ratio(a, b):  # None (JSON null) where undefined: a perfect compensated run
+        return a / b if b > 0 else None
+
     result = {
         "uncompensated": mu,
         "compensated": mc,
         "improvement": {
-            "pointing": mu["pointing_error_rms_rad"] / mc["pointing_error_rms_rad"],
-            "rate": mu["rate_error_rms_rad_s"] / mc["rate_error_rms_rad_s"],
+            "pointing": ratio(mu["pointing_error_rms_rad"], mc["pointing_error_rms_rad"]),
+            "rate": ratio(mu["rate_error_rms_rad_s"], mc["rate_error_rms_rad_s"]),
         },
         "calibration_method": calibration.method,
         "seed": raw.seed,
