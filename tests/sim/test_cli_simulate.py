@@ -142,3 +142,8 @@ def test_an_out_path_that_cannot_be_written_exits_2(tmp_path):
         assert res.exit_code == 2, res.output
         msg = res.stderr.strip()
         assert str(tmp_path / "f") in msg and "\n" not in msg and "Traceback" not in msg
+
+
+def test_a_duration_beyond_memory_is_bad_input(tmp_path):
+    res = runner.invoke(app, ["simulate", "paper", "--out", str(tmp_path / "d"), "--duration", "1e12"])
+    assert res.exit_code == 2 and "GB in memory" in res.stderr

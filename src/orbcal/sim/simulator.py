@@ -28,6 +28,8 @@ from orbcal.telemetry.dataset import Dataset, GyroStream, SensorSpec, StarStream
 __all__ = ["SimResult", "simulate", "OnboardCorrection"]
 
 CHUNK_STEPS = 200_000
+BYTES_PER_GYRO_SAMPLE = 600  # outputs and pre-drawn noise, all arrays (measured ~450 B with 4 wheels)
+MEMORY_BUDGET_BYTES = 8e9  # a third of the machine's 24 GB: the rest is for writing and the caller
 
 
 @dataclass(frozen=True)
@@ -177,6 +179,14 @@ def simulate(params: SimParams, *, seed: int | None = None, duration: float | No
     until = duration if duration is not None else sc.simulation.duration_s
     if until is not None and not (np.isfinite(until) and until > 0):
         raise ScenarioError(f"scenario {sc.name!r}: the duration must be a finite number > 0 s, got {until}")
+    if until is not None:
+        n_est = until / (params.n_g * params.dt)
+        if n_est * BYTES_PER_GYRO_SAMPLE > MEMORY_BUDGET_BYTES:
+            raise ScenarioError(
+                f"scenario {sc.name!r}: a duration of {until:g} s needs about "
+                f"{n_est * BYTES_PER_GYRO_SAMPLE / 1e9:.0f} GB in memory; at most "
+                f"{MEMORY_BUDGET_BYTES / BYTES_PER_GYRO_SAMPLE * params.n_g * params.dt:.0f} s at this gyro rate "
+                "(split a longer campaign into runs)")
     segs = build_segments(manoeuvre_list(sc), params.q_IB0, until=until)
     T = segs.t_end if until is None else float(until)
     if T <= 0:
