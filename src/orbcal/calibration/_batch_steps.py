@@ -7,8 +7,11 @@ Equations in ``_batch_kernels``' docstring.
 """
 
 
+import numpy as np
+
 from orbcal._jit import jit
 from orbcal.attitude.kernels import coning_increment_into, dcm_exp_neg_into, qconj_into, qerror_into, qmul_into
+from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 
 __all__ = ["substep", "predict", "update", "reinit", "pair_consistent"]
 
@@ -154,18 +157,10 @@ def update(P, x, n, nu, R, gate, do_gate, U, K, out_S):
     s02 = P[0, 2]
     s12 = P[1, 2]
     out_S[0], out_S[1], out_S[2] = s00, s11, s22
-    c00 = s11 * s22 - s12 * s12
-    c01 = s02 * s12 - s01 * s22
-    c02 = s01 * s12 - s02 * s11
-    c11 = s00 * s22 - s02 * s02
-    c12 = s01 * s02 - s00 * s12
-    c22 = s00 * s11 - s01 * s01
-    det = s00 * c00 + s01 * c01 + s02 * c02
-    i00, i01, i02 = c00 / det, c01 / det, c02 / det
-    i11, i12, i22 = c11 / det, c12 / det, c22 / det
-    nis = (nu[0] * (i00 * nu[0] + i01 * nu[1] + i02 * nu[2])
-           + nu[1] * (i01 * nu[0] + i11 * nu[1] + i12 * nu[2])
-           + nu[2] * (i02 * nu[0] + i12 * nu[1] + i22 * nu[2]))
+    ok, i00, i01, i02, i11, i12, i22 = sym3_inverse(s00, s11, s22, s01, s02, s12)
+    if not ok:
+        return -np.inf  # S not positive definite: nothing is updated
+    nis = sym3_quadratic(i00, i01, i02, i11, i12, i22, nu)
     if do_gate and nis > gate:
         return -nis
     for r in range(n):

@@ -24,6 +24,7 @@ import numpy as np
 
 from orbcal._jit import jit
 from orbcal.attitude.kernels import coning_increment_into, dcm_exp_neg_into, qerror_into, qpropagate_inplace
+from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 
 __all__ = ["run_filter", "inv3_into", "STATUS_UNUSED", "STATUS_ACCEPTED", "STATUS_REJECTED", "STATUS_SCREENED",
            "STATUS_INIT", "HIST_WIDTH"]
@@ -205,19 +206,10 @@ def _update(P, nu, R, gate, K, L, Z, dx):
     s01 = P[0, 1]
     s02 = P[0, 2]
     s12 = P[1, 2]
-    c00 = s11 * s22 - s12 * s12
-    c01 = s02 * s12 - s01 * s22
-    c02 = s01 * s12 - s02 * s11
-    det = s00 * c00 + s01 * c01 + s02 * c02
-    if not det > 0.0:
+    ok, i00, i01, i02, i11, i12, i22 = sym3_inverse(s00, s11, s22, s01, s02, s12)
+    if not ok:
         return -np.inf
-    i00, i01, i02 = c00 / det, c01 / det, c02 / det
-    i11 = (s00 * s22 - s02 * s02) / det
-    i12 = (s01 * s02 - s00 * s12) / det
-    i22 = (s00 * s11 - s01 * s01) / det
-    nis = (nu[0] * (i00 * nu[0] + i01 * nu[1] + i02 * nu[2])
-           + nu[1] * (i01 * nu[0] + i11 * nu[1] + i12 * nu[2])
-           + nu[2] * (i02 * nu[0] + i12 * nu[1] + i22 * nu[2]))
+    nis = sym3_quadratic(i00, i01, i02, i11, i12, i22, nu)
     if nis > gate:
         return -nis
     # L = P Hᵀ, K = L S⁻¹, dx = K ν

@@ -34,6 +34,7 @@ import numpy as np
 
 from orbcal._jit import jit
 from orbcal.attitude.kernels import qerror_into, qpropagate_inplace
+from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 
 __all__ = ["make_mekf_work", "mekf_propagate", "mekf_update", "run_mekf", "WORK_SHAPE"]
 
@@ -205,26 +206,14 @@ def mekf_update(q_IB, b_B, P, q_IB_meas, R_B, gate, work):
     s01 = 0.5 * (P[0, 1] + P[1, 0] + R_B[0, 1] + R_B[1, 0])
     s02 = 0.5 * (P[0, 2] + P[2, 0] + R_B[0, 2] + R_B[2, 0])
     s12 = 0.5 * (P[1, 2] + P[2, 1] + R_B[1, 2] + R_B[2, 1])
-    c00 = s11 * s22 - s12 * s12
-    c01 = s02 * s12 - s01 * s22
-    c02 = s01 * s12 - s02 * s11
-    det = s00 * c00 + s01 * c01 + s02 * c02
-    if not det > 0.0 or not s00 > 0.0:
+    ok, i00, i01, i02, i11, i12, i22 = sym3_inverse(s00, s11, s22, s01, s02, s12)
+    if not ok:
         return False, np.nan
     Si = work[3]
-    Si[0, 3] = c00 / det
-    Si[0, 4] = c01 / det
-    Si[0, 5] = c02 / det
-    Si[1, 4] = (s00 * s22 - s02 * s02) / det
-    Si[1, 5] = (s01 * s02 - s00 * s12) / det
-    Si[2, 5] = (s00 * s11 - s01 * s01) / det
-    Si[1, 3] = Si[0, 4]
-    Si[2, 3] = Si[0, 5]
-    Si[2, 4] = Si[1, 5]
-    nis = 0.0
-    for i in range(3):
-        for j in range(3):
-            nis += y[i] * Si[i, j + 3] * y[j]
+    Si[0, 3], Si[0, 4], Si[0, 5] = i00, i01, i02
+    Si[1, 3], Si[1, 4], Si[1, 5] = i01, i11, i12
+    Si[2, 3], Si[2, 4], Si[2, 5] = i02, i12, i22
+    nis = sym3_quadratic(i00, i01, i02, i11, i12, i22, y)
     if gate > 0.0 and not nis <= gate:
         return False, nis
 
