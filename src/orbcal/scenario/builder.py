@@ -6,6 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from orbcal.attitude.quaternion import dcm_from_quat, qmul, quat_exp
+from orbcal.control.pd import pd_gains
 from orbcal.dynamics.rigid_flex import core_inertia_inverse
 from orbcal.dynamics.wheels import allocation_matrix, pyramid_axes
 from orbcal.errors import ScenarioError
@@ -157,8 +158,7 @@ def build_params(sc: Scenario) -> SimParams:
     if np.linalg.norm(sun) == 0:
         raise ScenarioError("scenario: key orbit.sun_direction_I: must be non-zero")
     ctl = sc.control
-    Kp = ctl.natural_frequency_rad_s**2 * I_B
-    Kd = 2 * ctl.damping_ratio * ctl.natural_frequency_rad_s * I_B
+    Kp, Kd = pd_gains(I_B, ctl.natural_frequency_rad_s, ctl.damping_ratio)
     # sensors: the actual mountings carry the mounting errors
     g, st = sc.gyro, sc.star_tracker
     q_BG = np.asarray(g.q_BG, float)

@@ -18,11 +18,11 @@ from orbcal._jit import jit
 from orbcal.attitude.kernels import (
     coning_increment_into,
     qconj_into,
-    qerror_into,
     qmul_into,
     qpropagate_inplace,
     rotate_inv_into,
 )
+from orbcal.control.pd import cross_into, momentum_into, pd_torque_into
 from orbcal.dynamics.orbit import gravity_gradient_into, orbit_position_unit
 from orbcal.dynamics.rigid_flex import rk4_step
 from orbcal.dynamics.wheels import allocate_into
@@ -37,22 +37,6 @@ __all__ = ["simulate_kernel", "initial_float_state", "KNOWLEDGE_TRUTH", "KNOWLED
 KNOWLEDGE_TRUTH = 0
 KNOWLEDGE_SENSORS = 1  # star tracker, propagated with the (corrected) gyro between samples
 KNOWLEDGE_KALMAN = 2  # the onboard MEKF (attitude + residual bias) on the corrected gyro
-
-
-@jit
-def _momentum_into(I_B, W, y, w, out):
-    """``out = I w + W h`` with the wheel momenta ``h = y[7:7+n_w]``."""
-    for i in range(3):
-        out[i] = I_B[i, 0] * w[0] + I_B[i, 1] * w[1] + I_B[i, 2] * w[2]
-        for j in range(W.shape[1]):
-            out[i] += W[i, j] * y[7 + j]
-
-
-@jit
-def _cross_into(a, b, out):
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
 
 
 @jit
@@ -111,9 +95,7 @@ def simulate_kernel(
     w_R = np.zeros(3)
     dw_R = np.zeros(3)
     w_RB = np.zeros(3)
-    dw_RB = np.zeros(3)
-    q_RB = np.zeros(4)
-    q_Rc = np.zeros(4)
+    ctrl_work = np.zeros((5, 4))
     w_S = np.zeros(3)
     Mt = np.zeros((3, 3))
     m_meas = np.zeros(3)
@@ -212,8 +194,8 @@ def simulate_kernel(
                     else:
                         # rate filter: predict with the torque model I ω̇ = T_c − ω × H (the
                         # torque held since the last sample), correct with the calibrated gyro
-                        _momentum_into(I_B, W, y, w_est, tmp3b)
-                        _cross_into(w_est, tmp3b, tmp3)
+                        momentum_into(I_B, W, y[7:7 + nw], w_est, tmp3b)
+                        cross_into(w_est, tmp3b, tmp3)
                         for i in range(3):
                             tmp3b[i] = T_c[i] - tmp3[i]
                         _matvec(I_inv, tmp3b, tmp3)
@@ -254,26 +236,7 @@ def simulate_kernel(
                     q_est[i] = y[i]
                 for i in range(3):
                     w_est[i] = w_B[i]
-            # attitude error of the (estimated) body against the reference, resolved in B
-            qerror_into(q_IR, q_est, tmp3)
-            q_Rc[0] = q_IR[0]
-            q_Rc[1] = -q_IR[1]
-            q_Rc[2] = -q_IR[2]
-            q_Rc[3] = -q_IR[3]
-            qmul_into(q_Rc, q_est, q_RB)
-            rotate_inv_into(q_RB, w_R, w_RB)  # ω_R resolved in B
-            rotate_inv_into(q_RB, dw_R, dw_RB)
-            for i in range(3):
-                tmp3b[i] = w_est[i] - w_RB[i]
-            for i in range(3):
-                T_c[i] = 0.0
-                for j in range(3):
-                    T_c[i] += -Kp[i, j] * tmp3[j] - Kd[i, j] * tmp3b[j] + I_B[i, j] * dw_RB[j]
-            # gyroscopic compensation ω × H, H = I ω + W h (wheel tachometers are exact)
-            _momentum_into(I_B, W, y, w_est, tmp3b)
-            _cross_into(w_est, tmp3b, tmp3)
-            for i in range(3):
-                T_c[i] += tmp3[i]
+            pd_torque_into(q_IR, w_R, dw_R, q_est, w_est, I_B, W, y[7:7 + nw], Kp, Kd, T_c, w_RB, ctrl_work)
             for i in range(4):
                 ref_q[ig, i] = q_IR[i]
                 est_q[ig, i] = q_est[i]
