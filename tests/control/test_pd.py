@@ -10,10 +10,11 @@ W = np.eye(3)
 Kp, Kd = pd_gains(I_B, 0.4, 0.9)
 
 
-def _torque(q_IR, w_R, dw_R, q_IB, w_B, h=np.zeros(3)):
+def _torque(q_IR, w_R, dw_R, q_IB, w_B, h=(0.0, 0.0, 0.0)):
     T, w_RB = np.zeros(3), np.zeros(3)
     pd_torque_into(np.asarray(q_IR, float), np.asarray(w_R, float), np.asarray(dw_R, float),
-                   np.asarray(q_IB, float), np.asarray(w_B, float), I_B, W, h, Kp, Kd, T, w_RB, np.zeros((5, 4)))
+                   np.asarray(q_IB, float), np.asarray(w_B, float), I_B, W, np.asarray(h, float), Kp, Kd, T, w_RB,
+                   np.zeros((5, 4)))
     return T, w_RB
 
 
