@@ -13,7 +13,7 @@ from matplotlib.figure import Figure
 from orbcal.units import ARCSEC, DEG, DEG_PER_H
 
 __all__ = ["AXIS_COLORS", "AXIS_NAMES", "MAX_POINTS", "DPI", "RATE_UNITS", "RATE_LABELS", "RUN_COLORS",
-           "new_figure", "decimate", "png_bytes", "shade_windows", "mark_time"]
+           "new_figure", "decimate", "png_bytes", "shade_windows", "mark_time", "estimate_and_truth"]
 
 MAX_POINTS = 5000  # per plotted line
 DPI = 100
@@ -90,3 +90,16 @@ def mark_time(ax, t, *, label=None):
     """A thin vertical line at ``t`` (e.g. the start of the hold)."""
     if t is not None and np.isfinite(t):
         ax.axvline(t, color="0.3", lw=0.8, ls=":", label=label)
+
+
+def estimate_and_truth(ax, estimate=None, sigma=None, truth=None, *, label="final estimate"):
+    """The reported value as a black line with its ±1σ band, and the truth dashed in red
+    (each drawn only when given; values already in the axis's unit)."""
+    if estimate is not None:
+        e = float(estimate)
+        ax.axhline(e, color="k", lw=1.0, label=label)
+        if sigma is not None:
+            s = float(sigma)
+            ax.axhspan(e - s, e + s, color="k", alpha=0.15, lw=0, label="±1σ")
+    if truth is not None:
+        ax.axhline(float(truth), color="crimson", ls="--", lw=1.2, label="truth")

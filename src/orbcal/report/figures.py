@@ -15,6 +15,7 @@ from orbcal.report._plot import (
     RATE_LABELS,
     RATE_UNITS,
     decimate,
+    estimate_and_truth,
     new_figure,
     shade_windows,
 )
@@ -62,14 +63,9 @@ def fig_bias_convergence(t, b_hat_G, *, steady_windows=None, truth_b_G=None, est
             shade_windows(ax, steady_windows, label="steady-state part (averaged)")
         td, yd = decimate(t, b[:, i] / scale)
         ax.plot(td, yd, color=AXIS_COLORS[i], lw=0.8, label="observer estimate")
-        if estimate_b_G is not None:
-            e = float(estimate_b_G[i]) / scale
-            ax.axhline(e, color="k", lw=1.0, label="final estimate")
-            if estimate_sigma is not None:
-                s = float(estimate_sigma[i]) / scale
-                ax.axhspan(e - s, e + s, color="k", alpha=0.15, lw=0, label="±1σ")
-        if truth_b_G is not None:
-            ax.axhline(float(truth_b_G[i]) / scale, color="crimson", ls="--", lw=1.2, label="truth")
+        estimate_and_truth(ax, None if estimate_b_G is None else float(estimate_b_G[i]) / scale,
+                           None if estimate_sigma is None else float(estimate_sigma[i]) / scale,
+                           None if truth_b_G is None else float(truth_b_G[i]) / scale)
         ax.set_ylabel(f"b_{AXIS_NAMES[i]} ({label})")
         ax.grid(True, alpha=0.3)
     axes[0, 0].legend(loc="best", fontsize=8, ncol=3)
@@ -113,14 +109,9 @@ def fig_scale_factor(t, estimate, sigma, axis, *, about_gyro_axis=None, final=No
             if mask.any():
                 ax.errorbar(t[mask], est[mask] / PPM, yerr=sig[mask] / PPM, fmt="o", color=AXIS_COLORS[j],
                             mfc=face, capsize=3, ms=5, lw=1, label=lab)
-        if final is not None:
-            f = float(final[j]) / PPM
-            ax.axhline(f, color="k", lw=1.0, label="least-squares estimate")
-            if final_sigma is not None:
-                s = float(final_sigma[j]) / PPM
-                ax.axhspan(f - s, f + s, color="k", alpha=0.15, lw=0, label="±1σ")
-        if truth is not None:
-            ax.axhline(float(truth[j]) / PPM, color="crimson", ls="--", lw=1.2, label="truth")
+        estimate_and_truth(ax, None if final is None else float(final[j]) / PPM,
+                           None if final_sigma is None else float(final_sigma[j]) / PPM,
+                           None if truth is None else float(truth[j]) / PPM, label="least-squares estimate")
         if not sel.any():
             ax.text(0.5, 0.5, f"no manoeuvre about gyro axis {AXIS_NAMES[j]}", transform=ax.transAxes,
                     ha="center", va="center", color="0.4")
@@ -163,13 +154,9 @@ def fig_misalignment_convergence(t, E_hist, *, final=None, final_sigma=None, tru
         ax.plot(td, yd, color="tab:purple", lw=0.9, label="RLS estimate")
         f = float(np.asarray(final)[i, j]) / ARCSEC if final is not None else float(y[-1])
         sg = float(np.asarray(final_sigma)[i, j]) / ARCSEC if final_sigma is not None else 0.0
-        if final is not None:
-            ax.axhline(f, color="k", lw=1.0, label="reported")
-            if final_sigma is not None:
-                ax.axhspan(f - sg, f + sg, color="k", alpha=0.15, lw=0, label="±1σ")
         tr = float(np.asarray(truth)[i, j]) / ARCSEC if truth is not None else f
-        if truth is not None:
-            ax.axhline(tr, color="crimson", ls="--", lw=1.2, label="truth")
+        estimate_and_truth(ax, f if final is not None else None, sg if final_sigma is not None else None,
+                           tr if truth is not None else None, label="reported")
         # the early estimates (before the rates excite the element) run far off: zoom on the end
         half = max(6.0 * sg, 1.5 * abs(tr - f), 30.0)
         ax.set_ylim(0.5 * (f + tr) - half, 0.5 * (f + tr) + half)
