@@ -23,7 +23,8 @@ import math
 import numpy as np
 
 from orbcal._jit import jit
-from orbcal.attitude.kernels import coning_increment_into, dcm_exp_neg_into, qerror_into, qpropagate_inplace
+from orbcal.attitude.kernels import qerror_into, qpropagate_inplace
+from orbcal.calibration._batch_steps import substep
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 
 __all__ = ["run_filter", "inv3_into", "STATUS_UNUSED", "STATUS_ACCEPTED", "STATUS_REJECTED", "STATUS_SCREENED",
@@ -107,43 +108,6 @@ def _param_variances(P, pd):
     """``pd = diag P`` of the parameters (12: ``b``, then ``vec M``)."""
     for k in range(12):
         pd[k] = P[3 + k, 3 + k]
-
-
-@jit
-def _accumulate(w0, w1, wj, h, Minv, GG, arw2, Att, Atp, Aq, phi, C, A, T):
-    """One gyro step (rate ``w0`` → ``w1`` linearly over ``h``; Jacobian rate ``wj``) into
-    the interval's ``Att`` (3x3), ``Atp`` (3x12), ``Aq`` (3x3); leaves the step's rotation
-    vector (trapezoid plus the coning term ``h²/12 w0 × w1``) in ``phi``."""
-    coning_increment_into(w0, w1, h, phi)
-    dcm_exp_neg_into(phi, C)
-    # A = −h (I − [φ×]/2) M̂⁻¹ : ∫₀ʰ exp(−[ω×](h−s)) ds M̂⁻¹ to second order
-    for c in range(3):
-        m0, m1, m2 = Minv[0, c], Minv[1, c], Minv[2, c]
-        A[0, c] = -h * (m0 - 0.5 * (phi[1] * m2 - phi[2] * m1))
-        A[1, c] = -h * (m1 - 0.5 * (phi[2] * m0 - phi[0] * m2))
-        A[2, c] = -h * (m2 - 0.5 * (phi[0] * m1 - phi[1] * m0))
-    # Att ← C Att ; Atp ← C Atp + [A, A ⊗ wjᵀ] ; Aq ← C Aq Cᵀ + σ_v² h M̂⁻¹M̂⁻ᵀ
-    for c in range(3):
-        t0, t1, t2 = Att[0, c], Att[1, c], Att[2, c]
-        for r in range(3):
-            Att[r, c] = C[r, 0] * t0 + C[r, 1] * t1 + C[r, 2] * t2
-    for c in range(12):
-        t0, t1, t2 = Atp[0, c], Atp[1, c], Atp[2, c]
-        for r in range(3):
-            Atp[r, c] = C[r, 0] * t0 + C[r, 1] * t1 + C[r, 2] * t2
-    for r in range(3):
-        for c in range(3):
-            a = A[r, c]
-            Atp[r, c] += a
-            Atp[r, 3 + 3 * c] += a * wj[0]
-            Atp[r, 4 + 3 * c] += a * wj[1]
-            Atp[r, 5 + 3 * c] += a * wj[2]
-    for r in range(3):
-        for c in range(3):
-            T[r, c] = C[r, 0] * Aq[0, c] + C[r, 1] * Aq[1, c] + C[r, 2] * Aq[2, c]
-    for r in range(3):
-        for c in range(3):
-            Aq[r, c] = T[r, 0] * C[c, 0] + T[r, 1] * C[c, 1] + T[r, 2] * C[c, 2] + arw2 * h * GG[r, c]
 
 
 @jit
@@ -338,7 +302,7 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
     if j >= Ns or Ng < 2 or t_s[j] > t_g[Ng - 1]:
         return 0, 0
     Minv, GG, Att, Aq = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3))
-    C, A, T3 = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3))
+    C, A, T3, T12 = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 12))
     Atp, W = np.zeros((3, 12)), np.zeros((15, 15))
     U, K, L, Z = np.zeros((15, 3)), np.zeros((15, 3)), np.zeros((15, 3)), np.zeros((15, 3))
     v = np.zeros((10, 3))  # phi, nu, rc, re, wc, we, wj, tmp, wsum, wbar
@@ -378,7 +342,7 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
                 _corrected(Minv, v[2], b, v[4])
                 _corrected(Minv, v[3], b, v[5])
                 _jacobian_rate(Minv, b, avg_w[i], avg_d[i], thr2, k2, rel2, pd, v[6], v[7])
-                _accumulate(v[4], v[5], v[6], h, Minv, GG, arw2, Att, Atp, Aq, v[0], C, A, T3)
+                substep(v[4], v[5], v[6], h, Minv, GG, arw2, Att, Atp, Aq, v[0], C, A, T3, T12)
                 qpropagate_inplace(q, v[0])
                 dT += h
                 for k in range(3):
