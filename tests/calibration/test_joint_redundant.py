@@ -41,8 +41,8 @@ def test_every_parameter_within_3_sigma_and_on_the_bound(run):
     # gyro 2 fails before the turn about body z: its z component is left to the prior, and said
     assert [n for n, u in zip(bound.names, bound.undetermined, strict=True) if u] == ["M[1,2]"]
     assert r.diagnostics["undetermined"] == ["M[1,2]"]
-    # the latency: its bound on this 3580 s sequence is 2.05 ms (the estimate sits on it)
-    assert r.star_latency_s_sigma < 1.02 * bound.sigma_of("tau") and r.star_latency_s_sigma < 2.2e-3
+    # the latency: the ±90° pairs at 2 °/s bring its bound to 1.49 ms on this 4320 s sequence (2.05 ms without them)
+    assert r.star_latency_s_sigma < 1.02 * bound.sigma_of("tau") and r.star_latency_s_sigma <= 2.0e-3
 
 
 def test_the_failed_gyro_is_detected_within_a_second(run):

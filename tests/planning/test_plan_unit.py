@@ -24,11 +24,16 @@ def test_the_failed_gyro_is_said_undetermined_and_the_bound_matches_the_flown_da
     sc, p = redundant
     assert is_unit(p)
     ev = evaluate_unit_plan(manoeuvre_list(sc), p, estimate_latency=True)
-    # gyro 2 fails at 1790 s, before the turns about body z: its z component is left to the prior
+    # gyro 2 fails at 2160 s, before the turns about body z: its z component is left to the prior
     assert ev["not_determined"] == ["M[1,2]"] and ev["channels_not_determined"] == [2]
     assert any(n.startswith("gyro 2's axis error and scale factor are not determined") for n in ev["notes"])
     # the batch's σ on the simulated run (tests/calibration/test_joint_redundant.py) sits on this bound
-    assert ev["sigma_latency_s"] == pytest.approx(2.05e-3, rel=0.05)
+    assert ev["sigma_latency_s"] == pytest.approx(1.43e-3, rel=0.05)
+    # without the ±90° pairs at 2 °/s (the paper's sequence alone) the latency's bound is 2.04 ms
+    paper_only = [m for m in manoeuvre_list(sc) if "2 deg/s" not in m.label]
+    assert len(paper_only) == len(manoeuvre_list(sc)) - 4
+    ev0 = evaluate_unit_plan(paper_only, p, estimate_latency=True)
+    assert ev0["sigma_latency_s"] == pytest.approx(2.04e-3, rel=0.05)
     assert ev["sigma_scale_ppm"][0] < 150 and ev["sigma_axis_error_arcsec"][0].max() < 30
     with pytest.raises(OrbcalInputError, match="evaluate_unit_plan"):
         evaluate_plan(manoeuvre_list(sc), p)
