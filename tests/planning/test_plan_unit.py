@@ -1,7 +1,11 @@
 """Planning for a unit of N gyros and several tracker heads (the redundant built-in scenario)."""
 
+import dataclasses
+
+import numpy as np
 import pytest
 
+from orbcal.attitude.quaternion import dcm_from_quat
 from orbcal.errors import OrbcalInputError, ScenarioError
 from orbcal.planning.evaluate import evaluate_plan
 from orbcal.planning.optimise import Requirement, SearchGrid, optimise_plan
@@ -57,3 +61,24 @@ def test_optimise_a_unit_plan(redundant):
                                                 repeats=(1, 2)))
     assert res.feasible and res.ratio <= 1.0
     assert all(name.split("_")[0] in ("b", "δk", "axis") for name in res.limiting)
+
+
+@pytest.mark.parametrize(("axis", "rate_deg_s", "accel_deg_s2"),
+                         [(0, 1.0, 0.1), (1, 2.0, 0.1), (2, 1.0, 0.2), (0, 0.5, 0.05)])
+def test_the_latency_bound_follows_the_ramp_closed_form(redundant, axis, rate_deg_s, accel_deg_s2):
+    """σ_τ² ≈ σ_ω² / Σ α|Δω| (docs/batch.md): across a ramp the tracker-minus-gyro residual moves by
+    −Δω τ while the gyro's angle error walks by σ_ω √(|Δω|/α); the star noise only adds a little."""
+    _, p = redundant
+    p = dataclasses.replace(p, failure_time=None)
+    e = np.eye(3)[axis]
+    plan = [{"type": "hold", "duration_s": 120.0}] + [
+        {"type": "rotate", "axis_B": e.tolist(), "angle_deg": s * 360.0, "rate_deg_s": rate_deg_s,
+         "accel_deg_s2": accel_deg_s2, "hold_after_s": 120.0} for s in (1, -1)]
+    s_tau = evaluate_unit_plan(plan, p, estimate_latency=True)["sigma_latency_s"]
+    H = np.asarray(p.nominal_M, float)  # rows in S; the head's nominal q_BS is the identity here
+    W = np.diag(np.broadcast_to(np.asarray(p.arw, float), (H.shape[0],)) ** -2.0)
+    e_S = e @ dcm_from_quat(p.q_BS)
+    var_w = e_S @ np.linalg.inv(H.T @ W @ H) @ e_S  # the least-squares rate's noise density along the axis
+    changes = 4 * np.radians(accel_deg_s2) * np.radians(rate_deg_s)  # two turns: a start and a stop each
+    ratio = s_tau / np.sqrt(var_w / changes)
+    assert 1.0 <= ratio <= 1.06, ratio
