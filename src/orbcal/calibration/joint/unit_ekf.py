@@ -1,0 +1,289 @@
+"""The calibration Kalman filter of a general gyro unit, several tracker heads and the latency.
+
+The triad EKF (:mod:`orbcal.calibration.joint.ekf`, ``docs/ekf.md``) generalised as the batch's
+unit filter generalises the triad batch (:mod:`~orbcal.calibration.joint.unit`): N single-axis
+gyros ``ω* = M ω_S + b + n`` (``M`` N×3, ``b`` N), further heads with their alignments ``α_k``
+to the reference head, and optionally the latency ``τ``, in one pass over the data. States:
+``[δθ, δb (N), vec δM (3N), δα (3 per further head), δτ, δs (N), δg (N)]`` (the last two with a
+random-walk or Gauss-Markov bias: ``s = ∫(b + g) dt``, so the result's bias is the mean over the
+span, as ``truth.json`` and the batch give it). Kernels: ``_unit_ekf_kernels`` (the time loop)
+and ``_unit_ekf_steps``.
+
+- Propagation on ``ω̂ = G(ω* − b̂)``, ``G = (M̂_cᵀ W M̂_c)⁻¹ M̂_cᵀ W`` of the live channels ``c``:
+  a missing channel has a zero column, it simply stops contributing.
+- The ``δM`` Jacobian: the triad EKF's significance test (``_ekf_rates.jacobian_rate``: each
+  component against its noise and against the σ the parameters' whole covariance gives it) on
+  the channels' window means corrected by ``G``.
+- N > 3: the parity of every gyro sample measures ``b`` and ``M`` (rank N − 3 per sample, a
+  parity basis of the sample's channels at ``M̂``).
+- Star samples of every head with ``α̂_k``, the latency term ``−ω τ`` (``ω`` the gyro's 1-s mean).
+
+Noise levels from ``meta.json`` or, per channel and head, from the data (``unit.unit_model``);
+not re-estimated from the residuals (the triad EKF's second pass).
+"""
+
+import numpy as np
+
+from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul
+from orbcal.calibration.joint import _unit_ekf_kernels as _k
+from orbcal.calibration.joint.ekf import JACOBIAN_REL_FLOOR, RATE_FLOOR, STAR_SIGMA_FLOOR, screen_star
+from orbcal.calibration.joint.noise import gauss_markov_from_meta, remaining_rrw
+from orbcal.calibration.joint.parameters import PRIOR_LIMITED, PRIOR_SIGMA_B, PRIOR_SIGMA_M, undetermined
+from orbcal.calibration.joint.status import GATE_NIS, StarStatus
+from orbcal.calibration.joint.unit import unique_rows, unit_model, unit_parameter_names, unit_prior
+from orbcal.calibration.result import CalibrationResult
+from orbcal.errors import DatasetError
+from orbcal.estimation.robust import robust_sigma
+
+__all__ = ["UnitKalmanFilter", "calibrate_unit_ekf"]
+
+
+def _channel_means(t_g, y, ok, incr, t_eval, window):
+    """Each channel's mean rate over ``[t − w/2, t + w/2]`` (clipped) from its usable samples,
+    (len(t_eval), N); ``cum`` and ``cover`` (Ng, N) the channel's integral and covered time."""
+    h = np.diff(t_g)[:, None]
+    if incr:
+        val, okk = y, ok
+    else:
+        okk = ok[:-1] & ok[1:]
+        val = 0.5 * (y[1:] + y[:-1])
+    cum = np.zeros((t_g.size, y.shape[1]))
+    cover = np.zeros_like(cum)
+    cum[1:] = np.cumsum(np.where(okk, val * h, 0.0), axis=0)
+    cover[1:] = np.cumsum(np.where(okk, h, 0.0), axis=0)
+    lo = np.maximum(t_eval - 0.5 * window, t_g[0])
+    hi = np.minimum(t_eval + 0.5 * window, t_g[-1])
+    out = np.zeros((t_eval.size, y.shape[1]))
+    for c in range(y.shape[1]):
+        width = np.interp(hi, t_g, cover[:, c]) - np.interp(lo, t_g, cover[:, c])
+        d = np.interp(hi, t_g, cum[:, c]) - np.interp(lo, t_g, cum[:, c])
+        out[:, c] = np.where(width > 1e-12, d / np.maximum(width, 1e-12), 0.0)
+    return np.ascontiguousarray(out), cum, cover
+
+
+def _detect_noise(t_g, cum, cover, arw, window):
+    """σ (N,) of each channel's ``window``-second mean (``ekf._detect_noise`` per channel)."""
+    sig = arw / np.sqrt(window)
+    edges = np.arange(t_g[0], t_g[-1], window)
+    if edges.size < 8:
+        return sig
+    out = sig.copy()
+    for c in range(cum.shape[1]):
+        w = np.diff(np.interp(edges, t_g, cover[:, c]))
+        m = np.diff(np.interp(edges, t_g, cum[:, c])) / np.where(w > 0, w, np.nan)
+        good = np.abs(w - window) < 1e-9 * window
+        d = np.diff(np.where(good, m, np.nan))
+        d = d[np.isfinite(d)]
+        if d.size >= 6:
+            out[c] = max(sig[c], robust_sigma(d) / np.sqrt(2.0))
+    return out
+
+
+def _nominal_gain(H, mask, w):
+    Hc = H[mask] * w[mask, None]
+    G = np.zeros((3, H.shape[0]))
+    if mask.sum() >= 3 and np.linalg.matrix_rank(H[mask].T @ Hc) == 3:
+        G[:, mask] = np.linalg.solve(H[mask].T @ Hc, Hc.T)
+    return G
+
+
+class UnitKalmanFilter:
+    """The unit calibration Kalman filter (the module docstring). Settings only here; those of
+    :class:`~orbcal.calibration.joint.ekf.CalibrationKalmanFilter`, and ``estimate_latency``."""
+
+    def __init__(self, *, estimate_latency=False, prior_sigma_b=PRIOR_SIGMA_B, prior_sigma_M=PRIOR_SIGMA_M,
+                 gate_nis=GATE_NIS, screen=True, history_dt=1.0, cov_dt_max=1.0, jacobian_window_s=1.0,
+                 detect_window_s=10.0, shrink_k=4.0, misalignment_process_noise=0.0):
+        self.estimate_latency = estimate_latency
+        self.prior_sigma_b = prior_sigma_b
+        self.prior_sigma_M = prior_sigma_M
+        self.gate_nis = gate_nis
+        self.screen = screen
+        self.history_dt = history_dt
+        self.cov_dt_max = cov_dt_max
+        self.jacobian_window_s = jacobian_window_s
+        self.detect_window_s = detect_window_s
+        self.shrink_k = shrink_k
+        self.misalignment_process_noise = misalignment_process_noise
+
+    def fit(self, ds):
+        """Run the filter on ``ds``; returns self with ``result_`` (a :class:`CalibrationResult`),
+        ``bias_G_``, ``M_``, ``covariance_``."""
+        if np.any(np.asarray(self.misalignment_process_noise, float) != 0.0):
+            raise DatasetError("ekf: misalignment_process_noise is not modelled for a gyro unit (only the triad EKF "
+                               "tracks a varying M)")
+        um = unit_model(ds)
+        if um.t_g.size < 3:
+            raise DatasetError(f"{ds.source or 'dataset'}: fewer than 3 gyro samples")
+        self._um = um
+        inp = self._inputs(ds, um)
+        out = self._run(um, inp)
+        if np.sum(out["status"] == StarStatus.ACCEPTED) < 10:
+            raise DatasetError(f"{ds.source or 'dataset'}: fewer than 10 star samples accepted by the filter")
+        self.result_ = self._result(um, inp, out)
+        self.bias_G_, self.M_, self.covariance_ = self.result_.bias_G, self.result_.M, self.result_.covariance
+        return self
+
+    # inputs ------------------------------------------------------------------------------
+    def _inputs(self, ds, um):
+        N, K = um.N, um.K
+        incr = um.kind != "rate"
+        t_g, y, ok = um.t_g, um.data, um.ok
+        ok_int = ok if incr else ok[:-1] & ok[1:]
+        masks, inv = unique_rows(np.vstack([ok_int, ok]))
+        pat_int = np.ascontiguousarray(inv[:t_g.size - 1], np.int64)
+        pat_row = np.ascontiguousarray(inv[t_g.size - 1:], np.int64)
+        w = 1.0 / um.arw**2 if np.all(um.arw > 0) else np.ones(N)
+        dt = float(np.median(np.diff(t_g)))
+        sig_ch = np.maximum(um.arw, 1e-300) / np.sqrt(dt)
+        t_mid = 0.5 * (t_g[1:] + t_g[:-1])
+        yW, _, _ = _channel_means(t_g, y, ok, incr, t_mid, self.jacobian_window_s)
+        yD, cum, cover = _channel_means(t_g, y, ok, incr, t_mid, self.detect_window_s)
+        sig_d = _detect_noise(t_g, cum, cover, um.arw, self.detect_window_s)
+        P_ = masks.shape[0]
+        D = max(N - 3, 1)
+        thr2, V0 = np.zeros((P_, 3)), np.zeros((P_, N, D))
+        Gn = np.zeros((P_, 3, N))
+        for p, m in enumerate(masks):
+            Gn[p] = _nominal_gain(um.H, m, w)
+            thr2[p] = (self.shrink_k * np.maximum(np.sqrt(Gn[p] ** 2 @ sig_d**2), RATE_FLOOR)) ** 2
+            d = int(m.sum()) - 3
+            if d > 0:
+                V0[p][m, :d] = np.linalg.svd(um.H[m] / sig_ch[m, None], full_matrices=True)[0][:, 3:]
+        sig = np.maximum(um.star_sigma, STAR_SIGMA_FLOOR)
+        C_h = dcm_from_quat(um.q_SS_nom)
+        var_S = np.einsum("kij,kj,kij->ki", C_h, sig**2, C_h)  # each head's variances about S's axes
+        use = np.ones(um.t_s.size, np.int8)
+        if self.screen:
+            rate = y if incr else 0.5 * (y[1:] + y[:-1])
+            w_S = np.einsum("kij,kj->ki", Gn[pat_int], rate)
+            cum_S = np.zeros((t_g.size, 3))
+            cum_S[1:] = np.cumsum(w_S * np.diff(t_g)[:, None], axis=0)
+            arw_S = float(np.sqrt(np.trace(Gn[pat_int[0]] @ np.diag(um.arw**2) @ Gn[pat_int[0]].T) / 3.0))
+            for k in range(K):
+                rows = np.flatnonzero(um.head == k)
+                q_S = qmul(um.q_meas[rows], qconj(um.q_SS_nom[k]))
+                use[rows] = screen_star(t_g, cum_S, um.t_s[rows], q_S, np.eye(3), np.sqrt(var_S[k]), arw_S)
+        return dict(pat_int=pat_int, pat_row=pat_row, masks=np.ascontiguousarray(masks, np.int8), yW=yW, yD=yD,
+                    thr2=thr2, w=w, sig_ch=sig_ch, V0=V0, D=D, var_h=np.ascontiguousarray(sig**2), use=use,
+                    gm=gauss_markov_from_meta(getattr(ds, "meta", None)))
+
+    def _layout(self, um, gm):
+        N, K = um.N, um.K
+        n_par = 4 * N + 3 * (K - 1) + (1 if self.estimate_latency else 0)
+        rrw = um.rrw if gm is None else np.array([remaining_rrw(r, *gm) for r in um.rrw])
+        i_tau = 3 + 4 * N + 3 * (K - 1) if self.estimate_latency else -1
+        has_s = gm is not None or bool(np.any(rrw > 0))
+        i_s = 3 + n_par if has_s else 0
+        i_g = i_s + N if gm is not None else 0
+        n = 3 + n_par + (N if has_s else 0) + (N if gm is not None else 0)
+        return n_par, i_tau, i_s, i_g, n, rrw
+
+    def _run(self, um, inp):
+        N, K = um.N, um.K
+        gm = inp["gm"]
+        n_par, i_tau, i_s, i_g, n, rrw = self._layout(um, gm)
+        prior = unit_prior(um, self.estimate_latency, self.prior_sigma_b, self.prior_sigma_M)
+        P = np.zeros((n, n))
+        P[3:3 + n_par, 3:3 + n_par] = np.diag(prior**2)
+        if i_g:
+            P[i_g:i_g + N, i_g:i_g + N] = np.eye(N) * gm[0] ** 2  # stationary; s starts known (0)
+        b, M = np.zeros(N), um.H.copy()
+        alpha, lat, gs = np.zeros((max(K - 1, 1), 3)), np.array([um.tau0]), np.zeros(2 * N + 2)
+        Ns = um.t_s.size
+        q_pred, q_post, nu = np.empty((Ns, 4)), np.empty((Ns, 4)), np.empty((Ns, 3))
+        nis, status = np.empty(Ns), np.empty(Ns, np.int8)
+        span = max(float(um.t_g[-1] - um.t_g[0]), 0.0)
+        H = int(min(Ns, span / self.history_dt + 3)) + 2
+        hist_t, hist = np.empty(H), np.empty((H, 8 * N))
+        lay = np.array([N, K, 3 + 4 * N, i_tau, i_s, i_g, inp["D"], n], np.int64)
+        gate = np.inf if self.gate_nis is None else float(self.gate_nis)
+        fpar = np.array([self.shrink_k**2, JACOBIAN_REL_FLOOR**2, um.tau0, gm[1] if gm else 1.0,
+                         gm[0] ** 2 if gm else 0.0, gate, float(self.cov_dt_max), float(self.history_dt)])
+        n_hist, n_reinit = _k.run_unit_filter(
+            um.t_g, um.data, inp["pat_int"], inp["pat_row"], inp["masks"], inp["yW"], inp["yD"], inp["thr2"],
+            inp["w"], um.arw**2, inp["sig_ch"], inp["V0"], um.t_s, um.q_meas, um.head, um.q_SS_nom, inp["var_h"],
+            inp["use"], np.ascontiguousarray(rrw**2), lay, fpar, b, M, alpha, lat, gs, P, q_pred, q_post, nu, nis,
+            status, hist_t, hist)
+        return dict(b=b, M=M, alpha=alpha[:K - 1], tau=float(lat[0]), gs=gs, P=0.5 * (P + P.T), q_pred=q_pred,
+                    q_post=q_post, nu=nu, nis=nis, status=status, hist_t=hist_t[:n_hist], hist=hist[:n_hist],
+                    n_reinit=int(n_reinit), prior=prior, layout=(n_par, i_tau, i_s, i_g, n), rrw=rrw)
+
+    # the result ---------------------------------------------------------------------------
+    def _result(self, um, inp, out):
+        from orbcal.calibration.joint import messages as _w
+
+        N = um.N
+        n_par, i_tau, i_s, i_g, n = out["layout"]
+        P = out["P"]
+        J = np.zeros((n_par, n))
+        J[:, 3:3 + n_par] = np.eye(n_par)
+        b = out["b"].copy()
+        span = max(float(out["gs"][2 * N + 1] - out["gs"][2 * N]), 1e-9)
+        if i_s:  # the mean bias over the span, s/T (truth.json's)
+            J[:N, 3:3 + N] = 0.0
+            J[:N, i_s:i_s + N] = np.eye(N) / span
+            b = out["gs"][N:2 * N] / span
+        cov = J @ P @ J.T
+        sig = np.sqrt(np.diag(cov))
+        prior = out["prior"]
+        names = unit_parameter_names(N, um.head_ids[1:], self.estimate_latency)
+        weak = undetermined(sig, prior)
+        weak_names = [nm for nm, wk in zip(names, weak, strict=True) if wk]
+        status = out["status"]
+        acc = status == StarStatus.ACCEPTED
+        n_gate = int(np.sum(status == StarStatus.REJECTED))
+        n_screen = int(np.sum(status == StarStatus.SCREENED))
+        warnings = []
+        if weak_names:
+            warnings.append("ekf: the data hardly determine " + ", ".join(weak_names) + f" (σ above {PRIOR_LIMITED:g} "
+                            "of the prior σ); their values and σ come from the prior")
+        warnings += [w for w in (
+            _w.rejected_samples("ekf", n_gate + n_screen,
+                                f"{n_screen} by the pre-screen, {n_gate} by the NIS gate {self.gate_nis}"),
+            _w.reinitialised("ekf", out["n_reinit"])) if w]
+        est = [k for k, v in um.noise_source.items() if v == "estimated"]
+        if est:
+            warnings.append(f"ekf: noise levels estimated from the data ({', '.join(est)})")
+        nis_mean = float(np.mean(out["nis"][acc])) if acc.any() else float("nan")
+        if acc.sum() > 100 and not 0.5 < nis_mean / 3.0 < 2.0:
+            warnings.append(f"ekf: mean NIS {nis_mean:.2f} (expected 3): the noise levels do not fit the data")
+        heads = {}
+        for k, h in enumerate(um.head_ids[1:], start=1):
+            sl = slice(4 * N + 3 * (k - 1), 4 * N + 3 * k)
+            heads[str(h)] = {"relative_alignment_error": out["alpha"][k - 1].tolist(),
+                             "relative_alignment_error_sigma": sig[sl].tolist(),
+                             "star_samples": int(np.sum((um.head == k) & acc))}
+        hh = out["hist"]
+        hist = {"t": out["hist_t"], "bias_G": hh[:, :N], "M": hh[:, N:4 * N].reshape(-1, N, 3),
+                "bias_sigma": hh[:, 4 * N:5 * N], "M_sigma": hh[:, 5 * N:].reshape(-1, N, 3)}
+        nu = out["nu"][acc]
+        diag = {
+            "history": hist, "star_status": status, "star_time": um.t_s, "star_head": um.head,
+            "head_ids": list(um.head_ids), "rejected_star_samples": n_gate + n_screen,
+            "screened_star_samples": n_screen, "gated_star_samples": n_gate, "used_star_samples": int(acc.sum()),
+            "reinitialisations": out["n_reinit"], "nis_mean": nis_mean,
+            "residual_rms_rad": np.sqrt(np.mean(nu**2, axis=0)).tolist() if acc.any() else [float("nan")] * 3,
+            "noise": {"gyro_arw": um.arw.tolist(), "gyro_rrw": out["rrw"].tolist(),
+                      "star_sigma": np.sqrt(inp["var_h"]).tolist(), "source": dict(um.noise_source),
+                      **({"gyro_bias_instability": inp["gm"][0], "gyro_bias_instability_tau_s": inp["gm"][1]}
+                         if inp["gm"] else {})},
+            "passes": 1, "span_s": span, "undetermined": weak_names, "parameter_names": names,
+            "parameter_covariance": cov.tolist(), "attitude_sigma_rad": np.sqrt(np.diag(P)[:3]).tolist(),
+            "prior": {"sigma_b": float(prior[0]), "sigma_M": float(prior[N])},
+        }
+        if i_s:
+            diag["bias_end_G"] = (out["b"] + (out["gs"][:N] if i_g else 0.0)).tolist()
+        res = CalibrationResult("ekf", b, out["M"].copy(), cov[:4 * N, :4 * N], None, warnings=warnings,
+                                diagnostics=diag, nominal_M=um.H, star_heads=heads)
+        if self.estimate_latency:
+            res.star_latency_s = out["tau"]
+            res.star_latency_s_sigma = float(sig[-1])
+            diag["latency_prior_s"] = um.tau0
+        return res
+
+
+def calibrate_unit_ekf(ds, *, estimate_latency=False, **settings) -> CalibrationResult:
+    """The unit calibration EKF's final estimate of ``ds`` (``UnitKalmanFilter(...).fit(ds).result_``),
+    method ``"ekf"``: ``b`` (N), ``M`` (N, 3), the (4N)×(4N) covariance, ``star_heads``, the latency."""
+    return UnitKalmanFilter(estimate_latency=estimate_latency, **settings).fit(ds).result_
