@@ -117,14 +117,27 @@ def test_scenario_arw_and_bias_instability_from_6_hours_on_a_hold(name):
     for f in src.per_axis:
         assert abs(f.terms["N"].value / p.arw - 1) < 0.10
     # the simulator's bias instability is a Gauss-Markov σ (bias_instability_deg_per_h,
-    # τ_c 300 s): 6 h hold 72 correlation times, too few to resolve σ at 2σ every time; the
-    # value's 2σ interval, or the 2σ upper bound, holds the truth
+    # τ_c 300 s). The Allan fit over 72 correlation times does not resolve it every time: its
+    # 2σ interval, or its 2σ upper bound, holds the truth
     gm = src.gm_joint.terms["GM"]
     assert _within(gm, p.bi_sigma) or (not gm.resolved and gm.upper > p.bi_sigma)
+    # the maximum likelihood of the three axes (efficient: its σ is the Cramér-Rao bound,
+    # 12 % on paper and 8 % on fog from 6 h; over 20 seeds within 10 % 12/20 and 15/20,
+    # within 2σ 20/20 each, docs/noise.md) is within 10 % and 3σ for this seed
+    ml = src.ml_joint
+    assert ml.resolved and abs(ml.sigma.value / p.bi_sigma - 1) < 0.10
+    assert abs(ml.sigma.value - p.bi_sigma) < 3 * ml.sigma.sigma
+    assert abs(ml.tau_c - 300.0) < 3 * ml.tau_c_sigma
+    assert ml.sigma.sigma / p.bi_sigma < {"paper": 0.14, "fog": 0.09}[name]
     doc = noise_report(res)
     arw = doc["sources"]["gyro"]["combined"]["gyro_arw"]
     assert arw["datasheet"]["value"] == pytest.approx(arw["value"] / DEG_PER_SQRT_H, rel=1e-12)
     assert arw["datasheet"]["unit"] == "deg/sqrt(h)"
+    block = doc["sources"]["gyro"]["combined"]["bias_instability_gauss_markov"]
+    assert block["headline"] == "maximum_likelihood" and block["sigma"]["value"] == ml.sigma.value
+    assert block["sigma"]["datasheet"]["value"] == pytest.approx(ml.sigma.value / DEG_PER_H, rel=1e-12)
+    assert block["sigma"]["datasheet"]["unit"] == "deg/h"
+    assert "allan_fit" in block and block["maximum_likelihood"]["tau_c_s"] == ml.tau_c
     json.dumps(doc, allow_nan=False)
 
 
@@ -141,6 +154,12 @@ def test_scenario_bias_instability_within_10_percent_from_48_hours(name):
     assert abs(sigma["value"] - p.bi_sigma) < 3 * sigma["sigma"]
     assert sigma["datasheet"]["value"] == pytest.approx(sigma["value"] / DEG_PER_H)
     assert abs(gm["tau_c_s"] / 300.0 - 1) < 0.25
+    # the headline is the maximum likelihood; it agrees with the Allan fit, which resolves
+    # σ too from 48 h (the two use the same data: their difference is well inside either σ)
+    assert gm["headline"] == "maximum_likelihood"
+    allan = gm["allan_fit"]["sigma"]
+    assert allan["value"] is not None
+    assert abs(sigma["value"] - allan["value"]) < 2 * math.hypot(sigma["sigma"], allan["sigma"])
     assert abs(spec.gyro_arw / p.arw - 1) < 0.10
     # what the Gauss-Markov σ implies for the IEEE flicker floor B: 0.929 σ read at the
     # maximum of the deviation, but ~0.75 σ fitted over τ up to ~60 τ_c (the bump is no floor)

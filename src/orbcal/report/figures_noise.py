@@ -22,7 +22,9 @@ def fig_allan(result, *, title=None):
 
     One row a source (the raw gyro; gyro minus star-derived rate), one column an axis of G:
     the measured deviation with its 68 % χ² band, the per-axis IEEE fit (solid black) and
-    its resolved terms (dashed), the Gauss-Markov fit (dotted), and the τ range fitted.
+    its resolved terms (dashed), the Gauss-Markov Allan fit (dotted), the maximum-likelihood
+    Gauss-Markov + white model of the three axes (dash-dot, :mod:`orbcal.sensors.noise_ml`;
+    its σ the headline), and the τ range fitted.
 
     Parameters
     ----------
@@ -53,7 +55,13 @@ def fig_allan(result, *, title=None):
                               label=label)
             gm = src.gm_per_axis[i]
             ax.loglog(gm.tau[0], np.sqrt(gm.avar_model[0]) / DEG_PER_H, ":", color="gray", lw=1.5,
-                      label=f"Gauss-Markov fit (τc {gm.gm_tau:.0f} s)")
+                      label=f"Gauss-Markov Allan fit (τc {gm.gm_tau:.0f} s)")
+            ml = getattr(src, "ml_joint", None)
+            if ml is not None:
+                what = (f"σ {ml.sigma.value / DEG_PER_H:.3g} °/h" if ml.resolved
+                        else f"σ < {ml.sigma.upper / DEG_PER_H:.3g} °/h")
+                ax.loglog(c.tau, np.sqrt(ml.avar(c.tau, axis=i)) / DEG_PER_H, "-.", color="tab:orange", lw=1.2,
+                          label=f"ML Gauss-Markov + white ({what}, τc {ml.tau_c:.0f} s)")
             ax.axvspan(fit.tau_range[0], fit.tau_range[1], color="0.92", zorder=-10)
             sel = " (selected)" if name == result.selected else ""
             ax.set_title(f"{_TITLES.get(name, name)}{sel}, {AXIS_NAMES[i]}", fontsize=9)

@@ -15,6 +15,7 @@ from scipy.optimize import nnls
 from orbcal.errors import DatasetError
 from orbcal.sensors.noise_allan import allan_curve
 from orbcal.sensors.noise_id import FLICKER_FLOOR, GM_PEAK_RATIO, fit_allan, fit_gauss_markov
+from orbcal.sensors.noise_ml import fit_gauss_markov_ml, rate_segments
 from orbcal.sensors.noise_series import gyro_minus_star_series, gyro_series
 from orbcal.telemetry.dataset import SensorSpec
 from orbcal.units import ARCSEC, DEG_PER_H, DEG_PER_H_PER_SQRT_H, DEG_PER_SQRT_H, HOUR
@@ -48,6 +49,8 @@ class SourceFits:
     gm_joint: object
     tau_min: float | None
     info: dict
+    ml_joint: object = None  # GaussMarkovML of the three axes jointly (None: not possible, see info)
+    ml_per_axis: list = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -72,7 +75,29 @@ def _term_json(tf, key):
                           "unit": ds_unit}}
 
 
-def _fit_json(fit, gm):
+def _ml_json(ml):
+    """The maximum-likelihood block of a :class:`orbcal.sensors.noise_ml.GaussMarkovML`."""
+    out = {"method": ml.method, "resolved": ml.resolved, "sigma": _term_json(ml.sigma, "GM"),
+           "tau_c_s": ml.tau_c, "tau_c_sigma_s": ml.tau_c_sigma, "tau_c_search_range_s": list(ml.tau_c_bounds),
+           "neg_loglik": ml.neg_loglik, "n_frequencies": ml.n_freq}
+    if len(ml.arw) == 1:
+        out["gyro_arw"] = _term_json(ml.arw[0], "N")
+        out["white_phase"] = _term_json(ml.white_phase[0], "Q")
+    else:
+        out["gyro_arw_per_axis"] = {AXES[i]: _term_json(t, "N") for i, t in enumerate(ml.arw)}
+        out["white_phase_per_axis"] = {AXES[i]: _term_json(t, "Q") for i, t in enumerate(ml.white_phase)}
+    return out
+
+
+def _gm_headline(gm, ml):
+    """(σ TermFit, τ_c, K TermFit or None, which): the maximum-likelihood fit when there is one,
+    else the Allan fit's."""
+    if ml is not None:
+        return ml.sigma, ml.tau_c, None, "maximum_likelihood"
+    return gm.terms["GM"], gm.gm_tau, gm.terms.get("K"), "allan_fit"
+
+
+def _fit_json(fit, gm, ml=None):
     out = {}
     for key in ("Q", "N", "B", "K", "R"):
         if key in fit.terms:
@@ -83,18 +108,24 @@ def _fit_json(fit, gm):
     out["fit"] = {"model": "IEEE 952: 3Q²/τ² + N²/τ + (2 ln2/π)B² + K²τ/3 + R²τ²/2", "chi2": fit.chi2,
                   "dof": fit.dof, "chi2_per_dof": fit.chi2_red, "tau_range_s": list(fit.tau_range),
                   "describes_data": bool(fit.chi2_red <= RAW_CHI2_RED_MAX)}
-    g = gm.terms["GM"]
-    k = gm.terms.get("K")
+    g, tau_c, k, which = _gm_headline(gm, ml)
     rrw_eq = None
     if g.resolved:
         kk = k.value if (k is not None and k.resolved) else 0.0
-        rrw_eq = math.sqrt(kk**2 + 2.0 * g.value**2 / gm.gm_tau)
-    out["bias_instability_gauss_markov"] = {
-        "sigma": _term_json(g, "GM"), "tau_c_s": gm.gm_tau, "tau_c_range_s": list(gm.gm_tau_range),
+        rrw_eq = math.sqrt(kk**2 + 2.0 * g.value**2 / tau_c)
+    ga = gm.terms["GM"]
+    block = {
+        "headline": which,
+        "sigma": _term_json(g, "GM"), "tau_c_s": tau_c,
+        "tau_c_sigma_s": ml.tau_c_sigma if ml is not None else None,
         "floor_equivalent_bias_instability": (None if not g.resolved else GM_PEAK_RATIO / FLICKER_FLOOR * g.value),
         "equivalent_rrw": rrw_eq,
-        "fit": {"model": "Q, N, K, R and a first-order Gauss-Markov bias (σ, τ_c) for B", "chi2": gm.chi2,
-                "dof": gm.dof, "chi2_per_dof": gm.chi2_red}}
+        "allan_fit": {"sigma": _term_json(ga, "GM"), "tau_c_s": gm.gm_tau, "tau_c_range_s": list(gm.gm_tau_range),
+                      "fit": {"model": "Q, N, K, R and a first-order Gauss-Markov bias (σ, τ_c) for B",
+                              "chi2": gm.chi2, "dof": gm.dof, "chi2_per_dof": gm.chi2_red}}}
+    if ml is not None:
+        block["maximum_likelihood"] = _ml_json(ml)
+    out["bias_instability_gauss_markov"] = block
     return out
 
 
@@ -110,9 +141,16 @@ def _fits(name, series, tau_min, per_curve, info):
     joint = fit_allan(curves, per_curve=per_curve, tau_min=tau_min)
     gm_axis = [fit_gauss_markov(c, tau_min=tau_min) for c in curves]
     gm_joint = fit_gauss_markov(curves, per_curve=per_curve, tau_min=tau_min)
-    return SourceFits(name, curves, per_axis, joint, gm_axis, gm_joint, tau_min,
-                      {**info, "tau0_s": series.tau0, "span_s": series.span_s, "segments": len(series.segments),
-                       "dropped_samples": series.dropped})
+    info = {**info, "tau0_s": series.tau0, "span_s": series.span_s, "segments": len(series.segments),
+            "dropped_samples": series.dropped}
+    ml_joint, ml_axis = None, []
+    try:
+        segs, dt = rate_segments(series)
+        ml_joint = fit_gauss_markov_ml(segs, dt)
+        ml_axis = [fit_gauss_markov_ml([s[:, i] for s in segs], dt, axes=(0,)) for i in range(3)]
+    except DatasetError as e:
+        info["maximum_likelihood_not_done"] = str(e)
+    return SourceFits(name, curves, per_axis, joint, gm_axis, gm_joint, tau_min, info, ml_joint, ml_axis)
 
 
 def _star_sigma(fits, C_GS, N, dt_g, rate_gyro):
@@ -182,12 +220,11 @@ def identify_noise(ds, *, diff_tau_min=None, use_star=True):
                       f"> {RAW_CHI2_RED_MAX:g}: the spacecraft moves); gyro minus star-derived rate used")
     src = sources[selected]
     N = _preferred(src).terms["N"]
-    gm = src.gm_joint.terms["GM"]
-    K = src.gm_joint.terms.get("K")
+    gm, tau_c, K, _ = _gm_headline(src.gm_joint, src.ml_joint)
     rrw = None
     if gm.resolved or (K is not None and K.resolved):
         kk = K.value if (K is not None and K.resolved) else 0.0
-        rrw = math.sqrt(kk**2 + (2.0 * gm.value**2 / src.gm_joint.gm_tau if gm.resolved else 0.0))
+        rrw = math.sqrt(kk**2 + (2.0 * gm.value**2 / tau_c if gm.resolved else 0.0))
     star = None
     if "gyro_minus_star" in sources and N.resolved:
         star = _star_sigma(sources["gyro_minus_star"], ds.C_GS, N.value, g.tau0, ds.gyro.kind == "rate")
@@ -205,8 +242,9 @@ def noise_report(result):
     for name, src in result.sources.items():
         d = {"info": src.info, "tau_min_s": src.tau_min,
              "preferred_model": "gauss_markov" if _preferred(src) is src.gm_joint else "ieee",
-             "combined": _fit_json(src.joint, src.gm_joint),
-             "per_axis": {AXES[i]: _fit_json(src.per_axis[i], src.gm_per_axis[i]) for i in range(3)},
+             "combined": _fit_json(src.joint, src.gm_joint, src.ml_joint),
+             "per_axis": {AXES[i]: _fit_json(src.per_axis[i], src.gm_per_axis[i],
+                                             src.ml_per_axis[i] if src.ml_per_axis else None) for i in range(3)},
              "allan": {AXES[i]: _curve_json(src.curves[i]) for i in range(3)}}
         if name == "gyro_minus_star":
             d["note"] = ("the quantization term of gyro minus star is the white phase noise of the "
