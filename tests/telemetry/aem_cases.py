@@ -72,3 +72,56 @@ def line_of(text: str, fragment: str) -> int:
         if fragment in line:
             return n
     raise AssertionError(f"{fragment!r} not in the message")
+
+
+def hand_tags(t, start, *, leap_at_s=None, doy=False, zulu=False) -> list[str]:
+    """CCSDS time tags of the instants ``start + t``, written by hand (datetime, integer ns;
+    none of orbcal's time code): 9 decimals of the second.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Elapsed SI seconds after ``start``; whole nanoseconds (as the 5 Hz tracker's are).
+    start : datetime
+        The instant ``t = 0`` as a calendar time on the message's scale (microseconds allowed).
+    leap_at_s : float, optional
+        UTC only: ``t`` at which the day's leap second ``23:59:60`` begins; from then on the
+        calendar is one second behind the elapsed time.
+    doy, zulu : bool
+        Write ``YYYY-DDD`` dates; end the tags with ``Z``.
+    """
+    from datetime import timedelta
+
+    ns = np.round(np.asarray(t, float) * 1e9).astype(np.int64) + start.microsecond * 1000
+    base = start.replace(microsecond=0)
+    leap = None if leap_at_s is None else round(leap_at_s * 1e9) + start.microsecond * 1000
+    out = []
+    for n in ns.tolist():
+        in_leap = leap is not None and leap <= n < leap + 10**9
+        if leap is not None and n >= leap:
+            n -= 10**9
+        dt = base + timedelta(seconds=n // 10**9)
+        date = f"{dt.year:04d}-{dt.timetuple().tm_yday:03d}" if doy else f"{dt:%Y-%m-%d}"
+        sec = 60 if in_leap else dt.second
+        out.append(f"{date}T{dt:%H:%M}:{sec:02d}.{n % 10**9:09d}" + ("Z" if zulu else ""))
+    return out
+
+
+def star_message(version, tags, numbers, *, ts, a="EME2000", b="STARTRACKER_1", qtype=None, direction=None,
+                 cuts=()) -> str:
+    """An AEM of the rows ``tags`` / ``numbers`` (the four numbers of each data line as text),
+    split into segments at the row indices ``cuts``; segment k + 1 repeats segment k's last row
+    (the standard allows that repeat at a boundary). v1.0 gets ``QUATERNION_TYPE`` and
+    ``ATTITUDE_DIR``."""
+    bounds = [0, *cuts, len(tags)]
+    segs = []
+    for k in range(len(bounds) - 1):
+        lo = bounds[k] - 1 if k else 0
+        rows = list(zip(tags[lo:bounds[k + 1]], numbers[lo:bounds[k + 1]], strict=True))
+        text = segment(rows, a=a, b=b, ts=ts, comment=False,
+                       extra=f"ATTITUDE_DIR = {direction}\n" if direction else "")
+        if qtype:
+            text = text.replace("ATTITUDE_TYPE = QUATERNION\n",
+                                f"ATTITUDE_TYPE = QUATERNION\nQUATERNION_TYPE = {qtype}\n")
+        segs.append(text)
+    return message(version, *segs)

@@ -4,6 +4,7 @@ and reading an imported folder back."""
 import json
 from pathlib import Path
 
+import numpy as np
 import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 from typer.testing import CliRunner
@@ -56,3 +57,31 @@ def one_line_error(res) -> str:
     assert res.exit_code == 2, (res.exit_code, out)
     assert "Traceback" not in out and len(out.splitlines()) == 1, out
     return out
+
+
+VALUE_KEYS = ("gyro_bias", "gyro_matrix", "scale_factor_error", "misalignment")
+
+
+def calibration_difference(a: dict, b: dict) -> tuple[float, float]:
+    """How far two ``calibration.json`` documents (or ``CalibrationResult.to_contract()``) are apart.
+
+    Returns
+    -------
+    (float, float)
+        The largest ``|a − b| / σ_a`` over every value of :data:`VALUE_KEYS` (σ the document's
+        own 1σ; where ``σ_a = 0`` the values must be equal, else inf), and the largest
+        ``|σ_a − σ_b| / σ_a`` (relative; σ = 0 on both sides counts 0).
+    """
+    est, sig = 0.0, 0.0
+    for key in VALUE_KEYS:
+        va, vb = np.asarray(a[key], float), np.asarray(b[key], float)
+        sa, sb = np.asarray(a[f"{key}_sigma"], float), np.asarray(b[f"{key}_sigma"], float)
+        assert va.shape == vb.shape == sa.shape == sb.shape, key
+        d = np.abs(va - vb)
+        pos = sa > 0
+        if np.any(d[~pos] > 0) or np.any(sb[~pos] > 0):
+            return np.inf, np.inf
+        if pos.any():
+            est = max(est, float(np.max(d[pos] / sa[pos])))
+            sig = max(sig, float(np.max(np.abs(sa[pos] - sb[pos]) / sa[pos])))
+    return est, sig

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from orbcal.telemetry._aem_time import DEFAULT_EPOCH, TIME_SYSTEMS, format_epochs_arrow
+from orbcal.telemetry.timescales import DEFAULT_EPOCH, TIME_SYSTEMS, format_epochs_arrow
 
 __all__ = ["write_aem"]
 
@@ -49,7 +49,7 @@ def write_aem(path, t, q_IB, *, epoch: str | None = None, time_system: str = "UT
         body), with the sign that makes ``QC >= 0`` (504.0-B-1 §3.2.5.3.1 recommends it).
     epoch : str, optional
         ISO 8601 date-time for ``t = 0`` on ``time_system``. Default
-        :data:`~orbcal.telemetry._aem_time.DEFAULT_EPOCH` (``2000-01-01T12:00:00``); a COMMENT
+        :data:`~orbcal.telemetry.timescales.DEFAULT_EPOCH` (``2000-01-01T12:00:00``); a COMMENT
         in the message says so.
     time_system : {"UTC", "TAI", "TT", "GPS"}
         The message's ``TIME_SYSTEM`` (and the scale of ``epoch``).

@@ -24,17 +24,17 @@ import numpy as np
 from orbcal.errors import DatasetError
 from orbcal.telemetry._aem_kvn import parse_kvn
 from orbcal.telemetry._aem_meta import AemSegment, segment_meta
-from orbcal.telemetry._aem_time import (
+from orbcal.telemetry._aem_write import write_aem
+from orbcal.telemetry._tables import RawTable, TableFormat, TableSpec, register_table_format, table_formats
+from orbcal.telemetry.timescales import (
     DEFAULT_EPOCH,
     TIME_SYSTEMS,
     EpochFields,
     check_fields,
-    epoch_to_tai,
-    fields_to_tai,
-    seconds_since,
+    elapsed_s,
+    epoch_instant,
+    fields_to_instants,
 )
-from orbcal.telemetry._aem_write import write_aem
-from orbcal.telemetry._tables import RawTable, TableFormat, TableSpec, register_table_format, table_formats
 
 __all__ = ["AemData", "AemSegment", "read_aem", "write_aem", "read_star_aem", "AEM_FORMAT", "DEFAULT_EPOCH"]
 
@@ -101,13 +101,15 @@ def _epoch_fields(groups) -> EpochFields:
     string array, -> calendar fields (an empty group is 0)."""
     g = np.asarray(groups, dtype=str)
     if g.size == 0:
-        return EpochFields([], [], [], [], [], [], [])
+        return EpochFields([], [], [], [], [], [], [], [])
     g = g.reshape(len(g), -1)
 
     def ints(c):
         return np.where(c == "", "0", c).astype(np.int64)
 
-    return EpochFields(*(ints(g[:, k]) for k in range(6)), g[:, 6].astype(np.float64))
+    sec = g[:, 6]  # "ss" or "ss.f...": whole seconds, and the fraction from its own digits
+    return EpochFields(*(ints(g[:, k]) for k in range(6)), ints(np.array([x[:2] for x in sec], dtype=str)),
+                       np.array(["0" + x[2:] for x in sec], dtype=np.float64))
 
 
 def _data_rows(texts: list[str]) -> tuple[EpochFields, np.ndarray] | None:
@@ -135,8 +137,10 @@ def _data_rows(texts: list[str]) -> tuple[EpochFields, np.ndarray] | None:
         x = ex.field(name)
         return pc.cast(pc.if_else(pc.equal(x, ""), "0", x), pa.int64()).to_numpy()
 
-    sec = pc.cast(ex.field("s"), pa.float64()).to_numpy()
-    return EpochFields(ints("y"), ints("mo"), ints("d"), ints("doy"), ints("h"), ints("mi"), sec), values
+    s = pc.cast(ex.field("s"), pa.string())  # "ss" or "ss.f...": whole seconds, the fraction from its digits
+    whole = pc.cast(pc.utf8_slice_codeunits(s, 0, 2), pa.int64()).to_numpy()
+    frac = pc.cast(pc.binary_join_element_wise("0", pc.utf8_slice_codeunits(s, 2), ""), pa.float64()).to_numpy()
+    return EpochFields(ints("y"), ints("mo"), ints("d"), ints("doy"), ints("h"), ints("mi"), whole, frac), values
 
 
 class _Tags:
@@ -172,23 +176,22 @@ def _tag_error(name, n, key, seg_no, tag, why) -> DatasetError:
     return DatasetError(f"{name} line {n} (segment {seg_no}): {what} {tag[:40]!r}: {why}")
 
 
-def _fields_to_t(f, lines, tags, name, seg_no, scale, e1, e2, key=None) -> np.ndarray:
+def _fields_to_t(f, lines, tags, name, seg_no, scale, epoch, key=None) -> np.ndarray:
     bad = check_fields(f, scale)
     if bad is not None:
         i, why = bad
         raise _tag_error(name, int(lines[i]), key, seg_no, tags[i], f"{why} ({scale})")
-    tai1, tai2 = fields_to_tai(f, scale)
-    return seconds_since(tai1, tai2, e1, e2)
+    return elapsed_s(fields_to_instants(f, scale), epoch)
 
 
-def _meta_tag(seg_kvn, seg: AemSegment, key: str, name, e1, e2) -> float:
+def _meta_tag(seg_kvn, seg: AemSegment, key: str, name, epoch) -> float:
     value, n = seg_kvn.keys[key]
     m = _EPOCH_RE.fullmatch(value)
     if not m:
         raise DatasetError(f"{name} line {n} (segment {seg.number}): key {key!r} is {value[:40]!r}, "
                            f"expected a CCSDS time tag {_TAG_FORM}")
     groups = [tuple(x or "" for x in m.groups())]
-    return float(_fields_to_t(_epoch_fields(groups), [n], [value], name, seg.number, seg.time_system, e1, e2, key)[0])
+    return float(_fields_to_t(_epoch_fields(groups), [n], [value], name, seg.number, seg.time_system, epoch, key)[0])
 
 
 def _quaternions(values: np.ndarray, seg: AemSegment) -> np.ndarray:
@@ -234,7 +237,7 @@ def read_aem(path, *, epoch: str | None = None, time_system: str = "UTC") -> Aem
         raise DatasetError(f"{name}: time_system {time_system!r} is not UTC, TAI, TT or GPS")
     epoch = DEFAULT_EPOCH if epoch is None else epoch
     try:
-        e1, e2 = epoch_to_tai(epoch, scale)
+        e0 = epoch_instant(epoch, scale)
     except (TypeError, ValueError) as exc:
         raise DatasetError(f"{name}: epoch {epoch!r} is not an ISO 8601 date-time on {scale} ({exc})") from exc
     try:
@@ -256,8 +259,8 @@ def read_aem(path, *, epoch: str | None = None, time_system: str = "UTC") -> Aem
                                f"{seg.time_system}, expected {segs[0].time_system} as in segment 1 (it must "
                                "remain fixed within an AEM)")
         segs.append(seg)
-        _meta_tag(sk, seg, "START_TIME", name, e1, e2)
-        _meta_tag(sk, seg, "STOP_TIME", name, e1, e2)
+        _meta_tag(sk, seg, "START_TIME", name, e0)
+        _meta_tag(sk, seg, "STOP_TIME", name, e0)
         nums = np.array([n for n, _ in sk.data], dtype=np.int64)
         texts = [text for _, text in sk.data]
         rows = _data_rows(texts)
@@ -271,7 +274,7 @@ def read_aem(path, *, epoch: str | None = None, time_system: str = "UTC") -> Aem
             rows = _epoch_fields([g[:7] for g in groups]), np.array([[float(x) for x in g[7:]] for g in groups])
         fields, values = rows
         tags = _Tags(texts)
-        t = _fields_to_t(fields, nums, tags, name, seg.number, seg.time_system, e1, e2)
+        t = _fields_to_t(fields, nums, tags, name, seg.number, seg.time_system, e0)
         bad = np.flatnonzero(np.diff(t) <= 0)
         if prev is not None and t[0] < prev[0]:
             j, (t_prev, n_prev) = 0, prev
@@ -339,7 +342,7 @@ def read_star_aem(path: Path, spec: TableSpec, meta) -> RawTable:
                            "to place the message's time tags on it)")
     ts = str(getattr(meta, "time_system", None) or (meta.raw or {}).get("time_system") or "UTC").upper()
     try:
-        epoch_to_tai(epoch, ts)
+        epoch_instant(epoch, ts)
     except (TypeError, ValueError) as exc:
         raise DatasetError(f"meta.json: key 'epoch' {epoch!r} is no instant on {ts} ({exc})") from exc
     data = read_aem(path, epoch=epoch, time_system=ts)

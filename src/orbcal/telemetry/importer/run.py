@@ -15,8 +15,8 @@ from orbcal.errors import ImportMappingError
 from orbcal.telemetry.importer.channels import angle_increments, instants_from_long
 from orbcal.telemetry.importer.mapping import ANGLE_UNITS, RATE_UNITS, LoadedMapping, load_mapping
 from orbcal.telemetry.importer.streams import Clock, StreamRows, read_stream
-from orbcal.telemetry.importer.timescales import parse_instant
 from orbcal.telemetry.importer.write import write_import
+from orbcal.telemetry.timescales import parse_instant
 from orbcal.units import ARCSEC, DEG_PER_H_PER_SQRT_H, DEG_PER_SQRT_H
 
 __all__ = ["ImportReport", "import_dataset", "import_mapping"]

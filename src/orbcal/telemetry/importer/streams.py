@@ -15,7 +15,7 @@ from orbcal.errors import ImportMappingError
 from orbcal.telemetry.importer.mapping import FRACTION_UNITS
 from orbcal.telemetry.importer.rows import JoinCounts, Rows, join_rows, valid_mask
 from orbcal.telemetry.importer.tables import SourceTable, read_source
-from orbcal.telemetry.importer.timescales import Instants, count_offset_s, elapsed_s, parse_instant, parse_iso
+from orbcal.telemetry.timescales import Instants, count_offset_s, elapsed_s, parse_instant, parse_iso
 
 __all__ = ["Clock", "FileCounts", "StreamRows", "expand_files", "read_stream"]
 
