@@ -52,6 +52,10 @@ def _print_plan(plan):
     s = plan.settings
     console.print(f"initial hold {plan.manoeuvres[0]['duration_s']:.0f} s, hold after each turn {s.hold_s:.0f} s, "
                   f"turn blocks flown {s.repeat}x", markup=False)
+    if plan.latency_steps:
+        console.print("after each axis's ±360° pair a ±90° pair at half the rate: rate changes that show the "
+                      "star tracker's latency (a constant-rate turn cannot tell it from a misalignment about the "
+                      "rate axis)", markup=False, soft_wrap=True)
 
 
 def _print_bound(ev, title, requirement=None):
@@ -70,21 +74,107 @@ def _print_bound(ev, title, requirement=None):
         row += ["—" if i == j else _fmt(mis[i, j], ".3g") for j in range(3)]
         tab.add_row(*row)
     console.print(tab)
-    if requirement is not None:
-        req = requirement
-        parts = []
-        if req.bias_rad_s is not None:
-            parts.append(f"bias {req.bias_rad_s / DEG_PER_H:g} °/h")
-        if req.scale is not None:
-            parts.append(f"δK {req.scale / PPM:g} ppm")
-        if req.misalignment_rad is not None:
-            parts.append(f"δΨ {req.misalignment_rad / ARCSEC:g}″")
-        console.print("required 1σ: " + ", ".join(parts))
+    _print_requirement(requirement, unit=False)
     if ev["not_determined"]:
         console.print("[bold]not determined by this plan[/bold] (bound near the planning prior): "
                       + ", ".join(ev["not_determined"]))
     for note in ev["notes"]:
         console.print(f"note: {note}", soft_wrap=True, markup=False)
+
+
+def _print_requirement(req, unit):
+    if req is None:
+        return
+    parts = []
+    if req.bias_rad_s is not None:
+        parts.append(f"bias {req.bias_rad_s / DEG_PER_H:g} °/h")
+    if req.scale is not None:
+        parts.append(f"{'δk' if unit else 'δK'} {req.scale / PPM:g} ppm")
+    if req.misalignment_rad is not None:
+        parts.append(f"{'axis error' if unit else 'δΨ'} {req.misalignment_rad / ARCSEC:g}″")
+    if req.latency_s is not None:
+        parts.append(f"latency {req.latency_s * 1e3:g} ms")
+    console.print("required 1σ: " + ", ".join(parts))
+
+
+def _not_determined_unit(ev):
+    """What a unit's plan leaves undetermined, by name (the rule's parameter names in brackets)."""
+    names = ev["not_determined"]
+    out = []
+    for i in ev["channels_not_determined"]:
+        own = [n for n in names if n == f"b_{i}" or n.startswith(f"M[{i - 1},")]
+        out.append(f"gyro {i} scale factor and axis error ({', '.join(own)})")
+    for h in ev["heads_not_determined"]:
+        own = [n for n in names if n.startswith(f"alpha_{h}_")]
+        out.append(f"head {h} relative alignment ({', '.join(own)})")
+    if "tau" in names:
+        out.append("latency τ (tau)")
+    return out
+
+
+def _print_unit_bound(ev, title, requirement=None):
+    from orbcal.planning.unit import gyro_rows
+
+    nz = ev["noise"]
+    arw = sorted({round(a / DEG_PER_SQRT_H, 6) for a in nz["gyro_arw"]})
+    st = np.asarray(nz["star_sigma"]) / ARCSEC
+    heads = ", ".join(f"{r[0]:g}/{r[1]:g}/{r[2]:g}″" for r in st)
+    console.print(f"{title}: {ev['duration_s']:.0f} s; {len(ev['sigma_bias_rad_s'])} gyros, ARW "
+                  f"{'/'.join(f'{a:.4g}' for a in arw)} °/√h at {nz['gyro_hz']:g} Hz; {len(st)} tracker head(s) "
+                  f"{heads} (x/y/boresight) at {nz['star_hz']:g} Hz", markup=False)
+    tab = Table(title="predicted 1σ per gyro (Cramér-Rao bound)")
+    for c in ("gyro", "axis_B", "bias °/h", "bias rad/s", "δk ppm", "axis error u ″", "axis error v ″", "fails at s"):
+        tab.add_column(c, justify="left" if c == "axis_B" else "right")
+    for r in gyro_rows(ev):
+        ax = r["axis_error_arcsec"]
+        tab.add_row(str(r["gyro"]), _axis(np.asarray(r["axis_B"])), _fmt(_num(r["bias_deg_h"]), ".3g"),
+                    _fmt(_num(r["bias_rad_s"]), ".2e"), _fmt(_num(r["scale_factor_ppm"]), ".3g"),
+                    _fmt(_num(ax[0]), ".3g"), _fmt(_num(ax[1]), ".3g"),
+                    "—" if r["failure_time_s"] is None else f"{r['failure_time_s']:g}")
+    console.print(tab)
+    if ev["sigma_alignment_arcsec"]:
+        ht = Table(title="head alignment 1σ")
+        for c in ("head", "x ″", "y ″", "z ″"):
+            ht.add_column(c, justify="right")
+        for h, v in ev["sigma_alignment_arcsec"].items():
+            ht.add_row(str(h), *(_fmt(float(x), ".3g") for x in v))
+        console.print(ht)
+    if ev["latency_estimated"]:
+        s_tau = ev["sigma_latency_s"]
+        console.print(f"latency τ (stated {ev['latency_stated_s'] * 1e3:g} ms): 1σ "
+                      + (f"{s_tau * 1e3:.3g} ms" if math.isfinite(s_tau) else "not determined"), markup=False)
+    _print_requirement(requirement, unit=True)
+    nd = _not_determined_unit(ev)
+    if nd:
+        console.print("[bold]not determined by this plan[/bold] (bound near the planning prior): " + "; ".join(nd))
+    for note in ev["notes"]:
+        console.print(f"note: {note}", soft_wrap=True, markup=False)
+
+
+def _num(x):
+    return float("inf") if x is None else float(x)
+
+
+def _show(ev, title, requirement=None):
+    if "sigma_axis_error_rad" in ev:
+        _print_unit_bound(ev, title, requirement)
+    else:
+        _print_bound(ev, title, requirement)
+
+
+def _json_extra(ev):
+    """A unit's evaluation as tables: ``gyros`` (per gyro), ``star_heads``, ``latency_ms``."""
+    from orbcal.planning.unit import gyro_rows
+
+    if "sigma_axis_error_rad" not in ev:
+        return {}
+    extra = {"gyros": gyro_rows(ev),
+             "star_heads": {str(h): {"relative_alignment_arcsec": [float(x) if math.isfinite(x) else None for x in v]}
+                            for h, v in ev["sigma_alignment_arcsec"].items()}}
+    if ev["latency_estimated"]:
+        s_tau = ev["sigma_latency_s"]
+        extra["latency_ms"] = s_tau * 1e3 if math.isfinite(s_tau) else None
+    return extra
 
 
 def _write_json(path, ev, extra=None):
@@ -100,6 +190,7 @@ def _write_json(path, ev, extra=None):
         return x
 
     doc = {k: conv(v) for k, v in ev.items() if k != "cov"}
+    doc.update(conv(_json_extra(ev)))
     doc.update(extra or {})
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     Path(path).write_text(json.dumps(doc, indent=2, ensure_ascii=False), encoding="utf-8")
@@ -131,7 +222,14 @@ def plan_command(
         "--optimise", help="search the shortest plan that meets the --require-* 1σ")] = False,
     require_bias: Annotated[float | None, typer.Option(help="required bias 1σ (°/h)")] = None,
     require_scale: Annotated[float | None, typer.Option(help="required scale-factor 1σ (ppm)")] = None,
-    require_mis: Annotated[float | None, typer.Option(help="required misalignment 1σ (arcsec)")] = None,
+    require_mis: Annotated[float | None, typer.Option(
+        help="required misalignment 1σ (arcsec; for a unit of gyros: both axis-error angles)")] = None,
+    require_latency: Annotated[float | None, typer.Option(
+        help="required latency 1σ (ms; the scenario must declare a star-tracker latency)")] = None,
+    latency_steps: Annotated[bool | None, typer.Option(
+        "--latency-steps/--no-latency-steps",
+        help="add a ±90° pair at half the rate after each axis's turns (rate changes that show the "
+             "latency; default: when the scenario declares a latency)")] = None,
     min_hold_s: Annotated[float, typer.Option(
         help="--optimise: shortest hold after a turn it may choose (s; 120 s suits the paper's methods)")] = 30.0,
     json_out: Annotated[Path | None, typer.Option("--json", help="also write the numbers as JSON")] = None,
@@ -143,13 +241,14 @@ def plan_command(
     from orbcal.planning.evaluate import evaluate_plan
     from orbcal.planning.io import plan_document, plan_info, read_plan_file, write_plan
     from orbcal.planning.optimise import Requirement, SearchGrid, optimise_plan
+    from orbcal.planning.unit import evaluate_unit_plan, uses_unit_bound
     from orbcal.scenario import build_params, load_scenario, manoeuvre_list
 
     if evaluate is not None and optimise:
         raise OrbcalInputError("--evaluate and --optimise: give one of them")
     if not min_hold_s >= 0:
         raise OrbcalInputError(f"--min-hold-s: expected >= 0 s, got {min_hold_s}")
-    if not optimise and any(v is not None for v in (require_bias, require_scale, require_mis)):
+    if not optimise and any(v is not None for v in (require_bias, require_scale, require_mis, require_latency)):
         raise OrbcalInputError("--require-*: only with --optimise")
 
     if evaluate is not None:
@@ -160,9 +259,10 @@ def plan_command(
             sensor_sc, source = load_scenario(scenario or "paper"), f"scenario {scenario or 'paper'}"
         params = build_params(sensor_sc)
         q_IB0 = plan_sc.spacecraft.q_IB0 if (is_full or "spacecraft" in plan_sc.model_fields_set) else None
-        ev = evaluate_plan(manoeuvre_list(plan_sc), params, q_IB0=q_IB0, until=plan_sc.simulation.duration_s,
-                           outages=outages)
-        _print_bound(ev, f"plan {evaluate} with the sensors of {source}")
+        bound = evaluate_unit_plan if uses_unit_bound(params) else evaluate_plan
+        ev = bound(manoeuvre_list(plan_sc), params, q_IB0=q_IB0, until=plan_sc.simulation.duration_s,
+                   outages=outages)
+        _show(ev, f"plan {evaluate} with the sensors of {source}")
         if json_out is not None:
             _write_json(json_out, ev, {"plan": str(evaluate), "sensors": source})
         return
@@ -173,13 +273,15 @@ def plan_command(
         boresight_B=_vector(boresight_b, "--boresight-B") if boresight_b else None,
         rate_cap=rate_deg_s * DEG if rate_deg_s is not None else None,
         accel_cap=accel_deg_s2 * DEG if accel_deg_s2 is not None else None,
-        hold_s=hold_s, initial_hold_s=initial_hold_s, repeat=repeat, boresight_turn=boresight_turn)
+        hold_s=hold_s, initial_hold_s=initial_hold_s, repeat=repeat, boresight_turn=boresight_turn,
+        latency_steps=latency_steps)
     extra = {}
     if optimise:
         req = Requirement(
             bias_rad_s=require_bias * DEG_PER_H if require_bias is not None else None,
             scale=require_scale * PPM if require_scale is not None else None,
-            misalignment_rad=require_mis * ARCSEC if require_mis is not None else None)
+            misalignment_rad=require_mis * ARCSEC if require_mis is not None else None,
+            latency_s=require_latency * 1e-3 if require_latency is not None else None)
         grid = SearchGrid()
         holds = tuple(sorted({h for h in grid.holds_s if h >= min_hold_s} | {float(min_hold_s)}))
         res = optimise_plan(params, req, base=settings, grid=replace(grid, holds_s=holds), outages=outages)
@@ -191,7 +293,7 @@ def plan_command(
                       f"{st.initial_hold_s:g} s, {st.repeat} pass(es); worst σ/required {res.ratio:.2f} "
                       f"({', '.join(res.limiting)})")
         _print_plan(plan)
-        _print_bound(ev, "predicted", requirement=req)
+        _show(ev, "predicted", requirement=req)
         if json_out is not None:
             _write_json(json_out, ev, {"feasible": res.feasible, "ratio": res.ratio, "limiting": res.limiting,
                                        "evaluated": res.evaluated, "elapsed_s": res.elapsed_s})
@@ -199,12 +301,14 @@ def plan_command(
             err_console.print(f"orbcal: error: {res.reason}; no plan written", markup=False, soft_wrap=True)
             raise typer.Exit(EXIT_BAD_INPUT)
         extra["requirement"] = {k: v for k, v in (("bias_deg_h", require_bias), ("scale_factor_ppm", require_scale),
-                                                  ("misalignment_arcsec", require_mis)) if v is not None}
+                                                  ("misalignment_arcsec", require_mis),
+                                                  ("latency_ms", require_latency)) if v is not None}
     else:
         plan = calibration_sequence(params, settings)
-        ev = evaluate_plan(plan.manoeuvres, params, outages=outages)
+        bound = evaluate_unit_plan if uses_unit_bound(params) else evaluate_plan
+        ev = bound(plan.manoeuvres, params, outages=outages)
         _print_plan(plan)
-        _print_bound(ev, "predicted")
+        _show(ev, "predicted")
         if json_out is not None:
             _write_json(json_out, ev)
     info = plan_info(plan, sc.name, ev, **extra)

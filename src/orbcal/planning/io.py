@@ -49,7 +49,13 @@ def plan_info(plan: Plan, scenario_name: str, evaluation: dict | None = None, **
         "repeat": int(s.repeat),
         "boresight_turn": bool(s.boresight_turn),
     })
-    if evaluation is not None:
+    if plan.latency_steps:
+        info["latency_steps"] = True
+    if evaluation is not None and "sigma_axis_error_rad" in evaluation:
+        info["predicted_sigma"] = _unit_sigma(evaluation)
+        if evaluation["not_determined"]:
+            info["not_determined"] = list(evaluation["not_determined"])
+    elif evaluation is not None:
         ev = evaluation
         mis = ev["sigma_misalignment_arcsec"]
         info["predicted_sigma"] = {
@@ -65,6 +71,22 @@ def plan_info(plan: Plan, scenario_name: str, evaluation: dict | None = None, **
     return info
 
 
+def _unit_sigma(ev):
+    """``predicted_sigma`` of a unit's evaluation: per gyro and per further head, and τ."""
+    out = {
+        "bias_deg_h": [_finite_or_str(x) for x in ev["sigma_bias_deg_h"]],
+        "scale_factor_ppm": [_finite_or_str(x) for x in ev["sigma_scale_ppm"]],
+        "axis_error_arcsec": [[_finite_or_str(x) for x in row] for row in ev["sigma_axis_error_arcsec"]],
+        "star_exclusions_included": bool(ev["outages_included"]),
+    }
+    if ev["sigma_alignment_arcsec"]:
+        out["relative_alignment_arcsec"] = {str(h): [_finite_or_str(x) for x in v]
+                                            for h, v in ev["sigma_alignment_arcsec"].items()}
+    if ev["sigma_latency_s"] is not None:
+        out["latency_ms"] = _finite_or_str(1e3 * ev["sigma_latency_s"])
+    return out
+
+
 def plan_document(plan: Plan, info: dict, scenario=None) -> dict:
     """The TOML document: a fragment, or with ``scenario`` the complete scenario variant."""
     if scenario is None:
@@ -74,9 +96,10 @@ def plan_document(plan: Plan, info: dict, scenario=None) -> dict:
 
 
 def _clean(x):
-    """TOML has no null: drop ``None`` values (recursively); numpy scalars to Python."""
+    """TOML has no null: drop ``None`` values (recursively); numpy scalars to Python; keys as text
+    (``failure_time_s = { 2 = 2160.0 }``: TOML's keys are strings, the scenario reads them back)."""
     if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items() if v is not None}
+        return {str(k): _clean(v) for k, v in x.items() if v is not None}
     if isinstance(x, (list, tuple)):
         return [_clean(v) for v in x if v is not None]
     if isinstance(x, np.generic):

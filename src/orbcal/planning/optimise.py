@@ -9,6 +9,10 @@ hold, the turn blocks repeated); the search chooses, on the grid of :class:`Sear
 - the initial hold (the cheapest way to buy bias information: no wheel momentum),
 - the number of repetitions of the turn blocks.
 
+A unit of N gyros, several heads or a declared latency (:func:`~orbcal.planning.unit.uses_unit_bound`)
+is evaluated with the general unit's bound, the latency estimated when the scenario declares
+one; such plans carry the ±90° pairs at half the rate (``PlanSettings.latency_steps``).
+
 The search assumes that more data never worsens the bound: a longer initial hold or one
 more repetition can only add information, so for each (rate, hold) pair the candidates
 that meet the requirement form an up-set in (initial hold, repetitions). First, the
@@ -25,7 +29,7 @@ from dataclasses import dataclass, field, replace
 from orbcal.errors import OrbcalInputError
 from orbcal.planning.evaluate import evaluate_plan
 from orbcal.planning.sequence import Plan, PlanSettings, calibration_sequence
-from orbcal.planning.unit import evaluate_unit_plan, is_unit
+from orbcal.planning.unit import evaluate_unit_plan, uses_unit_bound
 
 __all__ = ["Requirement", "SearchGrid", "OptimiseResult", "optimise_plan", "requirement_ratio"]
 
@@ -34,18 +38,23 @@ __all__ = ["Requirement", "SearchGrid", "OptimiseResult", "optimise_plan", "requ
 class Requirement:
     """Required 1σ (SI); ``None``: no requirement on that group.
 
-    bias_rad_s : every axis of ``b``. scale : every ``δK``. misalignment_rad : every ``δΨ``.
+    bias_rad_s : every axis of ``b``. scale : every ``δK``. misalignment_rad : every ``δΨ``
+    (for a unit: both axis-error angles of every gyro). latency_s : the latency τ (s; only
+    when the scenario declares one).
     """
 
     bias_rad_s: float | None = None
     scale: float | None = None
     misalignment_rad: float | None = None
+    latency_s: float | None = None
 
     def __post_init__(self):
-        vals = (self.bias_rad_s, self.scale, self.misalignment_rad)
+        vals = (self.bias_rad_s, self.scale, self.misalignment_rad, self.latency_s)
         if all(v is None for v in vals):
-            raise OrbcalInputError("--optimise: give at least one of --require-bias, --require-scale, --require-mis")
-        for name, v in zip(("--require-bias", "--require-scale", "--require-mis"), vals, strict=True):
+            raise OrbcalInputError("--optimise: give at least one of --require-bias, --require-scale, --require-mis, "
+                                   "--require-latency")
+        for name, v in zip(("--require-bias", "--require-scale", "--require-mis", "--require-latency"), vals,
+                           strict=True):
             if v is not None and not v > 0:
                 raise OrbcalInputError(f"{name}: expected a positive 1σ, got {v}")
 
@@ -92,6 +101,11 @@ def requirement_ratio(ev: dict, req: Requirement):
     unit of N gyros (:func:`~orbcal.planning.unit.evaluate_unit_plan`) per gyro: ``b_i``,
     ``δk_i`` and both axis-error angles against the misalignment requirement."""
     ratios = {}
+    if req.latency_s is not None:
+        if ev.get("sigma_latency_s") is None:
+            raise OrbcalInputError("--require-latency: the scenario declares no star-tracker latency "
+                                   "(star_tracker.latency_s), so none is estimated")
+        ratios["tau"] = ev["sigma_latency_s"] / req.latency_s
     if "sigma_axis_error_rad" in ev:
         for i in range(len(ev["sigma_bias_rad_s"])):
             if req.bias_rad_s is not None:
@@ -128,9 +142,11 @@ def optimise_plan(params, requirement: Requirement, *, base: PlanSettings | None
     requirement : Requirement
     base : PlanSettings, optional
         Boresight, user rate and acceleration caps; the grid sets ``rate_fraction``,
-        ``hold_s``, ``initial_hold_s`` and ``repeat``. ``boresight_turn`` is always on.
+        ``hold_s``, ``initial_hold_s`` and ``repeat``. ``boresight_turn`` is always on;
+        ``latency_steps`` as given (default: when the scenario declares a latency).
     grid : SearchGrid, optional
-    outages, rrw : passed to :func:`~orbcal.planning.evaluate.evaluate_plan`.
+    outages, rrw : passed to :func:`~orbcal.planning.evaluate.evaluate_plan` (or
+        :func:`~orbcal.planning.unit.evaluate_unit_plan`).
 
     Returns
     -------
@@ -154,8 +170,8 @@ def optimise_plan(params, requirement: Requirement, *, base: PlanSettings | None
     def run(key):
         if key not in evaluated:
             plan = plans[key]
-            if is_unit(params):  # N gyros or several heads: the general unit's bound
-                ev = evaluate_unit_plan(plan.manoeuvres, params, rrw=rrw)
+            if uses_unit_bound(params):  # N gyros, several heads or a latency: the general unit's bound
+                ev = evaluate_unit_plan(plan.manoeuvres, params, rrw=rrw, outages=outages)
             else:
                 ev = evaluate_plan(plan.manoeuvres, params, outages=outages, rrw=rrw)
             r, lim = requirement_ratio(ev, requirement)

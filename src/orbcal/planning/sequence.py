@@ -12,7 +12,12 @@ The default plan (``docs/planning.md``):
    (``references.md``: a constant-rate turn alone confounds them); a rotation about axis j
    makes only column j of ``M`` observable, so the boresight turn is what determines the
    boresight column;
-3. all of it ``repeat`` times (the initial hold once).
+3. when the scenario declares a star-tracker latency (``latency_steps``, default: then), a
+   +90°, −90° pair at half the rate after each axis's ±360° pair: τ shows only where the
+   rate changes (a constant-rate turn cannot tell it from a rotation about the rate axis,
+   ``docs/planning.md``), and a second rate moves the offset ``−ω τ`` that a mounting error
+   does not;
+4. all of it ``repeat`` times (the initial hold once).
 
 Rates and accelerations are the largest the wheels and sensors allow
 (:mod:`orbcal.planning.limits`), rounded down to 0.01 °/s and 0.001 °/s².
@@ -27,6 +32,7 @@ from orbcal.calibration.paper.prepare import DEFAULT_SETTLING_S
 from orbcal.errors import OrbcalInputError
 from orbcal.guidance.segments import build_segments
 from orbcal.planning.limits import AxisLimits, axis_limits, boresight_B, calibration_axes
+from orbcal.planning.unit import declares_latency
 from orbcal.scenario import manoeuvre_list, scenario_from_dict
 from orbcal.units import DEG
 
@@ -52,6 +58,8 @@ class PlanSettings:
     hold_s : the hold after each turn (s). initial_hold_s : the first hold (s).
     repeat : how many times the turn blocks are flown.
     boresight_turn : include the ±360° pair about the boresight.
+    latency_steps : add the ±90° pair at half the rate after each axis's turns (rate changes
+        for the latency); ``None``: when the scenario declares a latency.
     """
 
     boresight_B: tuple | None = None
@@ -62,6 +70,7 @@ class PlanSettings:
     initial_hold_s: float | None = None
     repeat: int = 1
     boresight_turn: bool = True
+    latency_steps: bool | None = None
 
 
 @dataclass
@@ -79,6 +88,8 @@ class Plan:
     boresight_B : ndarray, shape (3,)
     duration_s : float
     settings : PlanSettings
+    latency_steps : bool
+        The ±90° pairs at half the rate are in the plan.
     """
 
     manoeuvres: list
@@ -88,6 +99,7 @@ class Plan:
     boresight_B: np.ndarray
     duration_s: float
     settings: PlanSettings
+    latency_steps: bool = False
 
 
 def _round_down(x, step):
@@ -138,21 +150,28 @@ def calibration_sequence(params, settings: PlanSettings | None = None) -> Plan:
         accels.append(_round_down(lim.accel_max / DEG, 0.001) * DEG)
     h0 = default_initial_hold_s() if s.initial_hold_s is None else float(s.initial_hold_s)
     man = [{"type": "hold", "duration_s": h0, "label": "initial hold: the zero-drift observer settles"}]
+    steps = declares_latency(params) if s.latency_steps is None else bool(s.latency_steps)
     for r in range(int(s.repeat)):
         for k, (lim, w, acc) in enumerate(zip(limits, rates, accels, strict=True)):
             role = AXIS_ROLES[k]
-            for sign in (1.0, -1.0):
-                man.append({
-                    "type": "rotate", "axis_B": [float(x) for x in lim.axis_B], "angle_deg": 360.0 * sign,
-                    "rate_deg_s": round(w / DEG, 6), "accel_deg_s2": round(acc / DEG, 6),
-                    "hold_after_s": float(s.hold_s),
-                    "label": f"{'+' if sign > 0 else '-'}360 about {_axis_label(lim.axis_B)} ({role})"
-                             + (f" (pass {r + 1})" if s.repeat > 1 else ""),
-                })
+            passes = f" (pass {r + 1})" if s.repeat > 1 else ""
+            turns = [(360.0, w, "")]
+            if steps:
+                turns.append((90.0, _round_down(0.5 * w / DEG, 0.01) * DEG, ", half rate: rate steps for the latency"))
+            for angle, rate, why in turns:
+                for sign in (1.0, -1.0):
+                    man.append({
+                        "type": "rotate", "axis_B": [float(x) for x in lim.axis_B], "angle_deg": angle * sign,
+                        "rate_deg_s": round(rate / DEG, 6), "accel_deg_s2": round(acc / DEG, 6),
+                        "hold_after_s": float(s.hold_s),
+                        "label": f"{'+' if sign > 0 else '-'}{angle:g} about {_axis_label(lim.axis_B)} ({role}{why})"
+                                 + passes,
+                    })
     segs = plan_segments(man)
     duration = build_segments(segs, np.array([1.0, 0, 0, 0])).t_end
     return Plan(manoeuvres=man, axes=limits, rates=rates, accels=accels, boresight_B=b_B, duration_s=duration,
-                settings=s)
+                settings=s, latency_steps=steps)
+
 
 
 def plan_segments(manoeuvres):

@@ -24,7 +24,11 @@ from orbcal.calibration.result import per_gyro_errors
 from orbcal.guidance.segments import build_segments, reference_series
 from orbcal.units import ARCSEC, DEG_PER_H, PPM
 
-__all__ = ["evaluate_unit_plan", "is_unit"]
+__all__ = ["evaluate_unit_plan", "is_unit", "declares_latency", "uses_unit_bound", "gyro_rows",
+           "predicted_head_fixes", "LATENCY_NOTE"]
+
+LATENCY_NOTE = ("the latency τ is not determined: it shows only at changes of rate (a constant-rate turn "
+                "cannot tell it from a rotation about the rate axis); add turns with ramps or reversals")
 
 
 def is_unit(params) -> bool:
@@ -33,7 +37,72 @@ def is_unit(params) -> bool:
     return getattr(params, "axes_B", None) is not None or len(getattr(params, "head_ids", (0,))) > 1
 
 
-def _unit_model(params, t_g, t_s, rrw):
+def declares_latency(params) -> bool:
+    """True when the scenario gives the star tracker a latency (``star_tracker.latency_s`` or
+    ``latency_stated_s`` > 0): a calibration of it estimates τ, and its plan needs rate changes."""
+    return float(getattr(params, "latency_s", 0.0)) > 0.0 or float(getattr(params, "latency_stated_s", 0.0)) > 0.0
+
+
+def uses_unit_bound(params) -> bool:
+    """True when a plan for ``params`` is evaluated by :func:`evaluate_unit_plan`: a unit of N
+    gyros, several heads, or a declared latency (τ is estimated with the gyro's parameters,
+    which only the general unit's bound does; a triad then reads as three gyros)."""
+    return is_unit(params) or declares_latency(params)
+
+
+def predicted_head_fixes(table, t_star, params):
+    """Which star samples of each head give a fix along the reference attitude: the Sun and
+    Earth exclusions of each head (its own boresight ``C_BS_k e_z`` and exclusion angles) and
+    the tracker's rate limit, the simulator's rules as
+    :func:`orbcal.planning.evaluate.predicted_star_fixes` applies them to one head.
+
+    Returns
+    -------
+    ok : ndarray of bool, shape (K, len(t_star))
+    lost : list of int
+        Samples lost per head.
+    """
+    from orbcal.planning.evaluate import orbit_position_series
+
+    q_IR, w_R, _ = reference_series(table, t_star)
+    C_IB = dcm_from_quat(q_IR)
+    r_I = orbit_position_series(t_star, params)
+    rate = np.linalg.norm(w_R, axis=1) > params.max_rate
+    q_heads = np.atleast_2d(getattr(params, "q_BS_heads", np.asarray(params.q_BS, float)[None]))
+    n = q_heads.shape[0]
+    cos_sun = np.broadcast_to(np.asarray(getattr(params, "cos_sun_heads", [params.cos_sun_excl]), float), (n,))
+    cos_earth = np.broadcast_to(np.asarray(getattr(params, "cos_earth_heads", [params.cos_earth_excl]), float), (n,))
+    ok = np.ones((n, t_star.size), bool)
+    for k in range(n):
+        b_I = C_IB @ dcm_from_quat(q_heads[k])[:, 2]
+        sun = b_I @ params.sun_I > cos_sun[k]
+        earth = -np.einsum("ij,ij->i", b_I, r_I) > cos_earth[k]
+        ok[k] = ~(sun | earth | rate)
+    return ok, [int((~o).sum()) for o in ok]
+
+
+def gyro_rows(ev) -> list:
+    """The per-gyro table of an evaluation (JSON-ready, 1σ in datasheet units, ``None`` where
+    not determined): ``gyro`` (1-based), ``axis_B``, ``bias_deg_h``, ``bias_rad_s``,
+    ``scale_factor_ppm``, ``axis_error_arcsec`` ``[u, v]``, ``determined``, ``failure_time_s``."""
+    def num(x, nd=4):
+        x = float(x)
+        return float(f"{x:.{nd}g}") if np.isfinite(x) else None
+
+    rows = []
+    for i in range(len(ev["sigma_bias_rad_s"])):
+        rows.append({
+            "gyro": i + 1, "axis_B": [round(float(x), 6) for x in ev["axes_B"][i]],
+            "bias_deg_h": num(ev["sigma_bias_deg_h"][i]), "bias_rad_s": num(ev["sigma_bias_rad_s"][i]),
+            "scale_factor_ppm": num(ev["sigma_scale_ppm"][i]),
+            "axis_error_arcsec": [num(x) for x in ev["sigma_axis_error_arcsec"][i]],
+            "determined": (i + 1) not in ev["channels_not_determined"],
+            "failure_time_s": ev["failure_time_s"][i],
+        })
+    return rows
+
+
+def _unit_model(params, t_g, t_s, rrw, head_ok=None):
     H = np.asarray(params.nominal_M, float)
     N = H.shape[0]
     ok = np.ones((t_g.size, N), bool)
@@ -50,17 +119,21 @@ def _unit_model(params, t_g, t_s, rrw):
     K = len(ids)
     t_all = np.tile(t_s, K)
     head = np.repeat(np.arange(K), t_s.size)
+    if head_ok is not None:
+        keep = np.asarray(head_ok, bool).ravel()
+        t_all, head = t_all[keep], head[keep]
     order = np.argsort(t_all, kind="stable")
     q_meas = np.zeros((t_all.size, 4))
     q_meas[:, 0] = 1.0
     arw = np.broadcast_to(np.asarray(params.arw, float), (N,)).copy()
-    return UnitModel(t_g, np.zeros((t_g.size, N)), ok, "rate", H, arw, np.full(N, float(rrw)), t_all[order],
+    rrw = np.broadcast_to(np.asarray(rrw, float), (N,)).copy()
+    return UnitModel(t_g, np.zeros((t_g.size, N)), ok, "rate", H, arw, rrw, t_all[order],
                      q_meas, head[order].astype(np.int64), ids, q_nom, np.asarray(sig_heads, float),
                      float(getattr(params, "latency_stated_s", 0.0)), pat, patterns, {})
 
 
 def evaluate_unit_plan(manoeuvres, params, *, q_IB0=None, until=None, rrw=None, gyro_hz=None,
-                       estimate_latency=False) -> dict:
+                       estimate_latency=None, outages=False) -> dict:
     """The bound of a plan for the unit of ``params`` (module docstring).
 
     Parameters
@@ -72,22 +145,30 @@ def evaluate_unit_plan(manoeuvres, params, *, q_IB0=None, until=None, rrw=None, 
         (K, 3), ``gyro_hz``, ``star_hz``, ``q_BS``, ``latency_stated_s``.
     q_IB0, until, rrw, gyro_hz
         As :func:`~orbcal.planning.evaluate.evaluate_plan`.
-    estimate_latency : bool
-        Include the latency τ.
+    estimate_latency : bool, optional
+        Include the latency τ; default: when the scenario declares one (:func:`declares_latency`).
+    outages : bool
+        Leave out the star samples of each head predicted lost to its Sun and Earth exclusions
+        and to the tracker's rate limit (:func:`predicted_head_fixes`).
 
     Returns
     -------
     dict
-        ``duration_s``, ``gyro_samples``, ``star_samples`` (all heads); ``names``, ``sigma``
-        (the bound of every parameter, ``inf`` where undetermined); ``sigma_bias_rad_s``,
+        ``duration_s``, ``gyro_samples``, ``star_samples`` (used, all heads), ``star_fixes_lost``
+        (predicted, per head id), ``outages_included``; ``names``, ``sigma`` (the bound of every
+        parameter, ``inf`` where undetermined); ``axes_B`` (N, 3: the nominal sensing axes in B);
+        ``failure_time_s`` (N: None, or the failure inside the plan); ``sigma_bias_rad_s``,
         ``sigma_bias_deg_h`` (N,); ``sigma_M`` (N, 3); ``sigma_scale``, ``sigma_scale_ppm`` (N,);
-        ``sigma_axis_error_rad``, ``sigma_axis_error_arcsec`` (N, 2); ``sigma_alignment_rad``
-        ({id: (3,)}); ``sigma_latency_s`` (or None); ``prior_ratio``; ``not_determined`` (names);
-        ``channels_not_determined`` (1-based gyros whose axis or scale error is undetermined);
-        ``noise``; ``notes``.
+        ``sigma_axis_error_rad``, ``sigma_axis_error_arcsec`` (N, 2); ``sigma_alignment_rad``,
+        ``sigma_alignment_arcsec`` ({id: (3,)}); ``latency_estimated``, ``latency_stated_s``,
+        ``sigma_latency_s`` (or None); ``prior_ratio``; ``not_determined`` (names);
+        ``channels_not_determined`` (1-based gyros whose bias, axis or scale error is
+        undetermined); ``heads_not_determined`` (ids); ``latency_determined``; ``noise``; ``notes``.
     """
     from orbcal.planning.evaluate import PITTELKAU_NOTE, _to_segments
 
+    if estimate_latency is None:
+        estimate_latency = declares_latency(params)
     segs = _to_segments(manoeuvres)
     q0 = params.q_IB0 if q_IB0 is None else np.asarray(q_IB0, float)
     table = build_segments(segs, q0, until=until)
@@ -98,7 +179,8 @@ def evaluate_unit_plan(manoeuvres, params, *, q_IB0=None, until=None, rrw=None, 
     _, w_R, _ = reference_series(table, t_g)
     omega_S = w_R @ dcm_from_quat(params.q_BS)
     rrw = params.equivalent_rrw if rrw is None else float(rrw)
-    um = _unit_model(params, t_g, t_s, rrw)
+    head_ok, lost = predicted_head_fixes(table, t_s, params)
+    um = _unit_model(params, t_g, t_s, rrw, head_ok if outages else None)
     N = um.N
     b = unit_bound(None, um.H, omega_S, estimate_latency=estimate_latency, um=um)
     sig = b.sigma
@@ -106,37 +188,60 @@ def evaluate_unit_plan(manoeuvres, params, *, q_IB0=None, until=None, rrw=None, 
     cov_M = np.where(np.isfinite(b.cov), b.cov, 0.0)[N:4 * N, N:4 * N]
     _, _, s_sk, s_ax = per_gyro_errors(um.H, um.H, cov_M)
     und_M = und[N:4 * N].reshape(N, 3)
-    bad = np.flatnonzero(und_M.any(axis=1))
+    bad = np.flatnonzero(und_M.any(axis=1) | und[:N])
     s_sk[bad] = np.inf
     s_ax[bad] = np.inf
     notes = [PITTELKAU_NOTE]
+    fail = getattr(params, "failure_time", None)
+    fail_in = [float(fail[i]) if fail is not None and fail[i] < T else None for i in range(N)]
     for i in bad:
         cols = ", ".join("xyz"[j] for j in np.flatnonzero(und_M[i]))
-        failed = not um.ok[:, i].all()
-        why = " (it fails during the plan)" if failed else ""
-        notes.append(f"gyro {i + 1}'s axis error and scale factor are not determined by this plan{why}: the "
-                     f"component(s) {cols} of its row m_{i + 1} see no rotation while it reads; its values stay "
-                     "at the prior")
-    heads = {}
+        why = f" (it fails during the plan, at {fail_in[i]:g} s)" if fail_in[i] is not None else ""
+        what = (f"the component(s) {cols} of its row m_{i + 1} see no rotation while it reads" if cols
+                else "its bias is not determined")
+        notes.append(f"gyro {i + 1}'s axis error and scale factor are not determined by this plan{why}: {what}; "
+                     "its values stay at the prior")
+    heads, heads_bad = {}, []
     for k, h in enumerate(um.head_ids[1:]):
         heads[h] = sig[4 * N + 3 * k:4 * N + 3 * k + 3]
+        if not np.all(np.isfinite(heads[h])):
+            heads_bad.append(h)
+            axes = ", ".join("xyz"[j] for j in np.flatnonzero(~np.isfinite(heads[h])))
+            notes.append(f"head {h}'s relative alignment ({axes}) is not determined by this plan")
     tau = float(sig[-1]) if estimate_latency else None
     if estimate_latency and und[-1]:
-        notes.append("the latency τ is not determined: it shows only at changes of rate (a constant-rate turn "
-                     "cannot tell it from a rotation about the rate axis); add turns with ramps or reversals")
+        notes.append(LATENCY_NOTE)
+    if estimate_latency and not is_unit(params):
+        notes.append("a triad with a latency is evaluated with the general unit's bound (τ estimated with the "
+                     "gyro's parameters): gyro i is the gyro frame's axis i")
+    n_s = t_s.size * len(um.head_ids)
+    lost_total = int(sum(lost))
+    if outages:
+        notes.append(f"the bound leaves out the {lost_total} of {n_s} star samples (all heads) predicted lost to the "
+                     "Sun/Earth exclusions and the rate limit on the commanded attitude")
+    else:
+        notes.append(f"star-tracker exclusion outages are ignored: {lost_total} of {n_s} samples (all heads, "
+                     f"{100.0 * lost_total / max(n_s, 1):.0f} %) are predicted lost on the commanded attitude "
+                     "(--outages includes them)")
     if len(um.head_ids) > 1:
-        notes.append(f"{len(um.head_ids)} tracker heads, each sampling at {params.star_hz:g} Hz over the whole plan "
-                     "(exclusion outages are not predicted for further heads)")
+        notes.append(f"{len(um.head_ids)} tracker heads, each sampling at {params.star_hz:g} Hz")
+    axes_B = (np.asarray(params.axes_B, float) if getattr(params, "axes_B", None) is not None
+              else dcm_from_quat(params.q_BG).T)  # a triad: the gyro frame's axes in B
     return {
         "duration_s": float(T), "gyro_samples": int(t_g.size), "star_samples": int(um.t_s.size),
+        "star_fixes_lost": {str(h): n for h, n in zip(um.head_ids, lost, strict=True)},
+        "outages_included": bool(outages),
         "names": b.names, "sigma": sig, "prior_ratio": b.prior_ratio,
+        "axes_B": axes_B, "failure_time_s": fail_in,
         "sigma_bias_rad_s": sig[:N], "sigma_bias_deg_h": sig[:N] / DEG_PER_H,
         "sigma_M": sig[N:4 * N].reshape(N, 3), "sigma_scale": s_sk, "sigma_scale_ppm": s_sk / PPM,
         "sigma_axis_error_rad": s_ax, "sigma_axis_error_arcsec": s_ax / ARCSEC,
-        "sigma_alignment_rad": heads, "sigma_latency_s": tau,
+        "sigma_alignment_rad": heads, "sigma_alignment_arcsec": {h: v / ARCSEC for h, v in heads.items()},
+        "latency_estimated": bool(estimate_latency), "latency_stated_s": float(um.tau0),
+        "sigma_latency_s": tau, "latency_determined": bool(estimate_latency and not und[-1]),
         "not_determined": [n for n, u in zip(b.names, und, strict=True) if u],
-        "channels_not_determined": [int(i) + 1 for i in bad],
-        "noise": {"gyro_arw": um.arw.tolist(), "gyro_rrw": rrw, "star_sigma": um.star_sigma.tolist(),
+        "channels_not_determined": [int(i) + 1 for i in bad], "heads_not_determined": heads_bad,
+        "noise": {"gyro_arw": um.arw.tolist(), "gyro_rrw": um.rrw.tolist(), "star_sigma": um.star_sigma.tolist(),
                   "gyro_hz": hz, "star_hz": float(params.star_hz)},
         "notes": notes,
     }
