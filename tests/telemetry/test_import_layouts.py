@@ -1,25 +1,42 @@
-"""One simulated dataset written in several layouts imports to the same arrays.
+"""One simulated dataset written in several layouts imports to the same arrays and calibrates
+to the same result.
 
 Rate gyro: the contract's CSV, a vendor CSV (ISO 8601 UTC times, deg/s, scalar-last q_SI,
 semicolons, a bit-flag column), Parquet (seconds from an origin, a string flag). Increment
 gyro: the contract's CSV and a text file of split GPS seconds with the running angle in one
 row per gyro and instant (long layout). Times agree to 1 µs, rates to 1e-12 relative,
-increments from running angles to the float64 spacing of the running angle.
+increments from running angles to the float64 spacing of the running angle. (AEM, the fifth
+layout of the star stream: test_aem_calibrate.py.)
+
+Calibration: each imported folder is calibrated (``orbcal.calibrate``, batch) against the
+contract folder of the same data with the same ``meta.json`` specs: every estimate within
+1e-6 of its σ and every σ within 1e-9 relative (measured: 0 for the contract CSV, 4e-11 σ
+and 3e-14 for the vendor CSV, 7e-11 σ and 1.3e-10 for the running angles), except Parquet,
+whose times are one float64 of GPS seconds since 2000 (7.4e8 s: spacing 1.2e-7 s, so up to
+6e-8 s off): the gyro intervals (0.1 s) change by up to 6e-7 relative, and so may the σ
+(asserted 2e-6; measured 1.2e-7), and a star sample moves by |ω| · 6e-8 s ≤ 3e-9 rad, 1e-4
+of the tracker's noise (asserted 1e-5 σ; measured 4e-7 σ).
+600 s of the ``paper`` scenario: enough to calibrate, a second or two each.
 """
 
+import json
 from datetime import datetime, timedelta
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from import_cases import read_out, run_import, simulated, write_text
+from import_cases import calibration_difference, read_out, run_import, simulated, write_text
 
+import orbcal
 from orbcal.telemetry.reader import read_dataset
 from orbcal.telemetry.writer import write_dataset
 from orbcal.units import DEG
 
 US = 1e-6
+EST_SIGMA = 1e-6  # |Δ estimate| / σ
+SIGMA_REL = 1e-9  # |Δσ| / σ
+DURATION = 600.0  # s
 
 CONTRACT = """
 [time]
@@ -44,19 +61,38 @@ q_BS = [1, 0, 0, 0]
 
 @pytest.fixture(scope="module")
 def rate_run():
-    return simulated("rate", 60.0)
+    return simulated("rate", DURATION)
 
 
 @pytest.fixture(scope="module")
 def inc_run():
-    return simulated("increment", 60.0)
+    return simulated("increment", DURATION)
 
 
-def _contract(run, folder):
+def _contract(run, folder, meta=None):
     kw = {"omega_G": run.gyro} if not run.increments else {"dtheta_G": run.gyro}
     write_dataset(folder, gyro_t=run.t_gyro, star_t=run.t_star, q_IS=run.q_IS, star_valid=run.star_valid,
-                  gyro_valid=np.ones(len(run.t_gyro), np.int8), fmt="csv", **kw)
+                  gyro_valid=np.ones(len(run.t_gyro), np.int8), fmt="csv", meta=meta, **kw)
     return folder
+
+
+SPEC_KEYS = ("gyro_arw", "gyro_rrw", "star_sigma")
+
+
+def _calibrates_as_contract(run, imported, folder, est_tol=EST_SIGMA, sig_tol=SIGMA_REL):
+    """The imported folder and the contract folder of the same data (and the imported specs) give
+    the same batch calibration; -> (estimates in σ, σ relative)."""
+    meta = json.loads((imported / "meta.json").read_text())
+    ref = folder if (folder / "gyro.csv").exists() else _contract(run, folder, {k: meta[k] for k in SPEC_KEYS
+                                                                                  if k in meta})
+    a = orbcal.calibrate(read_dataset(ref), method="batch")
+    b = orbcal.calibrate(read_dataset(imported), method="batch")
+    est, sig = calibration_difference(a.to_contract(), b.to_contract())
+    print(f"{imported.name}: estimates {est:.2e} σ, σ {sig:.2e} relative")
+    assert est < est_tol and sig < sig_tol, (est, sig)
+    assert {k: a.data[k] for k in ("gyro_samples", "star_samples", "span_s")} == \
+        {k: b.data[k] for k in ("gyro_samples", "star_samples", "span_s")}
+    return est, sig
 
 
 def _check_star(star, run):
@@ -87,6 +123,8 @@ def test_contract_csv_imports_to_itself(rate_run, tmp_path):
     assert meta["import"]["gyro"]["files"][0]["rows"] == len(rate_run.t_gyro)
     ds = read_dataset(tmp_path / "out")  # the contract reader takes what was written
     assert ds.gyro.omega_G.shape == rate_run.gyro.shape
+    est, sig = _calibrates_as_contract(rate_run, tmp_path / "out", d)
+    assert est == sig == 0.0  # the same numbers in: the same numbers out
 
 
 VENDOR = """
@@ -141,6 +179,7 @@ def test_vendor_csv_iso_utc_deg_s_scalar_last_q_SI(rate_run, tmp_path):
     assert meta["gyro_arw"] == pytest.approx(0.01 * DEG / 60.0, rel=1e-15)
     assert meta["gyro_rrw"] == pytest.approx(0.002 * DEG / 3600.0 / 60.0, rel=1e-15)
     assert meta["star_sigma"] == pytest.approx(np.array([5, 5, 40]) * DEG / 3600, rel=1e-15)
+    _calibrates_as_contract(r, tmp_path / "out", tmp_path / "ref")
 
 
 def test_parquet_seconds_from_origin_with_string_flag(rate_run, tmp_path):
@@ -171,6 +210,7 @@ valid = { column = "ok", equals = ["Y"] }
     gyro, star, _ = read_out(tmp_path / "out")
     _check_rates(gyro, r)  # 7e8 s + t as one float64 is good to 0.1 µs
     _check_star(star, r)
+    _calibrates_as_contract(r, tmp_path / "out", tmp_path / "ref", est_tol=1e-5, sig_tol=2e-6)
 
 
 def _long_text(run, angle0_deg):
@@ -243,3 +283,5 @@ def test_text_split_gps_running_angles_long_equals_contract_increments(inc_run, 
     _check_star(star, r)
     ds = read_dataset(tmp_path / "out")
     assert ds.gyro.dtheta_G is not None
+    _calibrates_as_contract(r, tmp_path / "out", d)  # the running angles as the contract's increments
+    _calibrates_as_contract(r, tmp_path / "out2", d)
