@@ -50,3 +50,45 @@ def test_a_unit_in_deg_per_s_is_named(redundant, tmp_path):
     res = runner.invoke(app, ["calibrate", str(d), "--out", str(tmp_path / "cal"), "--no-report"])
     assert res.exit_code == 2, res.output
     assert "deg/s" in res.output.strip().splitlines()[-1]
+
+
+# the calibration EKF on the unit ---------------------------------------------------------------
+
+def test_the_ekf_calibrates_the_unit_per_the_contract(redundant, tmp_path):
+    out = tmp_path / "cal"
+    res = runner.invoke(app, ["calibrate", str(redundant), "--out", str(out), "--method", "ekf", "--estimate-latency",
+                              "--no-report", "--no-compare"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads((out / "calibration.json").read_text())
+    truth = json.loads((redundant / "truth.json").read_text())
+    assert doc["method"] == "ekf" and list(doc["per_method"]) == ["ekf"]
+    assert len(doc["gyro_bias"]) == 4 and np.shape(doc["gyro_matrix"]) == (4, 3) and "misalignment" not in doc
+    assert np.shape(doc["axis_error"]) == (4, 2) and np.shape(doc["axis_error_sigma"]) == (4, 2)
+    assert len(doc["scale_factor_error"]) == 4 and len(doc["scale_factor_error_sigma"]) == 4
+    (head,) = doc["star_heads"]
+    assert doc["star_heads"][head]["star_samples"] > 0 and len(doc["star_heads"][head]["relative_alignment_error"]) == 3
+    z_tau = (doc["star_latency_s"] - truth["star_latency_s"]) / doc["star_latency_s_sigma"]
+    assert abs(z_tau) < 3 and doc["star_latency_s_sigma"] < 3e-3
+    z_a = ((np.asarray(doc["star_heads"][head]["relative_alignment_error"])
+            - np.asarray(truth["star_heads"][head]["relative_alignment_error"]))
+           / np.asarray(doc["star_heads"][head]["relative_alignment_error_sigma"]))
+    assert np.all(np.abs(z_a) < 3), z_a
+    und = np.asarray(doc["gyro_matrix_sigma"]) > 0.1 * 0.05  # the one rule: left to the prior (M[1,2], said)
+    assert und.sum() == 1 and und[1, 2]
+    for key in ("gyro_bias", "gyro_matrix", "scale_factor_error"):
+        z = (np.asarray(doc[key]) - np.asarray(truth[key])) / np.asarray(doc[key + "_sigma"])
+        if key == "gyro_matrix":
+            z = z[~und]
+        assert np.all(np.abs(z) < 3), (key, z)
+
+
+def test_the_unit_ekf_is_compared_with_the_batch(redundant, tmp_path):
+    out = tmp_path / "cal"
+    res = runner.invoke(app, ["calibrate", str(redundant), "--out", str(out), "--no-report"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads((out / "calibration.json").read_text())
+    assert "ekf" in doc["per_method"] and doc["method"] == "batch"
+    assert not any("not run: ekf" in w for w in doc.get("warnings", []))
+    b, e = doc["per_method"]["batch"], doc["per_method"]["ekf"]
+    d = (np.asarray(e["gyro_bias"]) - np.asarray(b["gyro_bias"])) / np.asarray(e["gyro_bias_sigma"])
+    assert np.all(np.abs(d) < 3), d

@@ -64,17 +64,21 @@ def _paper(ds: Dataset, **settings) -> CalibrationResult:
 
 
 def _ekf(ds: Dataset, **settings) -> CalibrationResult:
-    from orbcal.calibration.joint.ekf import calibrate_ekf
+    """The calibration EKF: the triad's (:mod:`~orbcal.calibration.joint.ekf`) for a plain triad,
+    the unit's (:mod:`~orbcal.calibration.joint.unit_ekf`) for N gyros, missing channels, several
+    heads or with ``estimate_latency``."""
+    latency = bool(settings.pop("estimate_latency", False))
+    if _plain(ds, {"estimate_latency": latency}):
+        from orbcal.calibration.joint.ekf import calibrate_ekf
 
-    latency = settings.pop("estimate_latency", False)
-    if not _plain(ds, {}):
-        raise NotApplicable("ekf: the calibration EKF is written for a plain triad with one tracker head; this "
-                            f"dataset has {ds.n_gyros} gyro channels, {len(ds.star.heads)} head(s) or missing "
-                            "channels: use the batch method")
-    result = as_result("ekf", calibrate_ekf(ds, **settings))
-    if latency:
-        result.warnings = ["ekf: the latency is not estimated (the batch estimates it)"] + list(result.warnings)
-    return result
+        return as_result("ekf", calibrate_ekf(ds, **settings))
+    from orbcal.calibration.joint.unit_ekf import calibrate_unit_ekf
+
+    if np.any(np.asarray(settings.get("misalignment_process_noise", 0.0), float) != 0.0):
+        raise NotApplicable("ekf: misalignment_process_noise (a varying M) is tracked by the triad EKF only; this "
+                            f"dataset has {ds.n_gyros} gyro channels, {len(ds.star.heads)} head(s), missing channels "
+                            "or the latency estimated")
+    return as_result("ekf", calibrate_unit_ekf(ds, estimate_latency=latency, **settings))
 
 
 METHODS: dict[str, Callable[..., CalibrationResult]] = {"batch": _batch, "paper": _paper, "ekf": _ekf}
@@ -148,8 +152,8 @@ def run_methods(ds: Dataset, methods, progress=None, settings: Mapping | None = 
 
 def method_settings(estimate_latency: bool = False) -> dict:
     """The per-method settings of ``orbcal calibrate``'s options: ``--estimate-latency`` is
-    ``estimate_latency=True`` for every method (the batch estimates τ; the others say they
-    do not)."""
+    ``estimate_latency=True`` for every method (the batch and the EKF estimate τ; the paper's
+    methods say they do not)."""
     if not estimate_latency:
         return {}
     return {name: {"estimate_latency": True} for name in ("batch", "paper", "ekf") if name in METHODS}
