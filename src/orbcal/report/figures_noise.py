@@ -10,7 +10,7 @@ from matplotlib.ticker import NullLocator
 from orbcal.report._plot import AXIS_COLORS, AXIS_NAMES, new_figure
 from orbcal.units import DEG_PER_H
 
-__all__ = ["fig_allan"]
+__all__ = ["fig_allan", "fig_allan_document"]
 
 _TERM_STYLE = {"Q": ("quantisation / white phase", "tab:purple"), "N": ("ARW", "tab:blue"),
                "B": ("bias instability", "tab:green"), "K": ("RRW", "tab:red"), "R": ("rate ramp", "tab:brown")}
@@ -72,6 +72,57 @@ def fig_allan(result, *, title=None):
             if i == 0:
                 ax.set_ylabel("Allan deviation (°/h)")
             ax.legend(fontsize=6, loc="upper right")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def fig_allan_document(doc, *, title=None):
+    """The Allan deviation (°/h) of the source a calibration's noise identification selected,
+    drawn from its ``noise.json`` document alone (:func:`orbcal.sensors.noise_dataset.noise_report`).
+
+    One panel an axis of G: the measured deviation with its 68 % χ² band, the per-axis IEEE
+    fit (solid black) and the maximum-likelihood Gauss-Markov + white model of the three
+    axes (dash-dot), whose σ and τ_c the legend gives.
+
+    Parameters
+    ----------
+    doc : dict
+        The ``noise.json`` document.
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    name = doc["selected"]
+    src = doc["sources"][name]
+    gm = src["combined"]["bias_instability_gauss_markov"]
+    sig = gm["sigma"]["datasheet"]
+    what = (f"σ {sig['value']:.3g} ± {sig['sigma']:.2g} °/h" if sig["value"] is not None
+            else f"σ < {sig['upper_bound']:.3g} °/h")
+    fig, axes = new_figure(1, 3, width=12.0, height=3.6)
+    for i, axis in enumerate(("x", "y", "z")):
+        ax = axes[0, i]
+        c = src["allan"][axis]
+        tau = np.asarray(c["tau_s"])
+        ax.fill_between(tau, np.asarray(c["adev_lo68"]) / DEG_PER_H, np.asarray(c["adev_hi68"]) / DEG_PER_H,
+                        color=AXIS_COLORS[i], alpha=0.25, linewidth=0, label="68 % χ² interval")
+        ax.loglog(tau, np.asarray(c["adev"]) / DEG_PER_H, "o-", color=AXIS_COLORS[i], ms=3, lw=1, label="measured")
+        if "ieee_fit" in c:
+            ax.loglog(c["ieee_fit"]["tau_s"], np.asarray(c["ieee_fit"]["adev"]) / DEG_PER_H, "-", color="black",
+                      lw=1.2, label="IEEE 952 fit")
+        if "gauss_markov_ml_adev" in c:
+            ax.loglog(tau, np.asarray(c["gauss_markov_ml_adev"]) / DEG_PER_H, "-.", color="tab:orange", lw=1.2,
+                      label=f"ML Gauss-Markov + white ({what}, τc {gm['tau_c_s']:.0f} s)")
+        ax.set_title(f"{_TITLES.get(name, name)}, {AXIS_NAMES[i]}", fontsize=9)
+        ax.set_xlabel("τ (s)")
+        ax.grid(True, which="major", lw=0.3)
+        ax.xaxis.set_minor_locator(NullLocator())
+        ax.yaxis.set_minor_locator(NullLocator())
+        if i == 0:
+            ax.set_ylabel("Allan deviation (°/h)")
+        ax.legend(fontsize=6, loc="lower left")
     if title:
         fig.suptitle(title)
     return fig

@@ -37,7 +37,8 @@ from orbcal.report.tables import (
     warnings_list,
 )
 
-__all__ = ["write_report", "render_report", "build_figures", "ReportFigure", "FIGURE_FILES", "UNIT_FIGURE_FILES"]
+__all__ = ["write_report", "render_report", "build_figures", "ReportFigure", "FIGURE_FILES", "UNIT_FIGURE_FILES",
+           "NOISE_FIGURE_FILES"]
 
 FIGURE_FILES = {
     "fig1": "fig1_bias.png", "fig2": "fig2_scale_factor.png", "fig3": "fig3_rate_uncompensated.png",
@@ -46,6 +47,8 @@ FIGURE_FILES = {
 }
 # a unit of N gyros or several heads adds these (drawn only then)
 UNIT_FIGURE_FILES = {"parity": "fig8_parity.png", "heads": "fig9_head_usage.png"}
+# drawn only when the gyro noise was identified from the data (meta.json silent): noise.json given
+NOISE_FIGURE_FILES = {"allan": "fig10_allan.png"}
 
 _SELF_CHECK = """<script>
 window.addEventListener("load", function () {
@@ -78,7 +81,7 @@ class ReportFigure:
 
     @property
     def filename(self) -> str:
-        return FIGURE_FILES[self.key] if self.key in FIGURE_FILES else UNIT_FIGURE_FILES[self.key]
+        return {**FIGURE_FILES, **UNIT_FIGURE_FILES, **NOISE_FIGURE_FILES}[self.key]
 
 
 def _cap(key, title, section, caption, make, skip):
@@ -114,8 +117,25 @@ def _unit_figures(results):
     return out
 
 
-def build_figures(*, dataset, results, closed_loop_runs=None):
-    """Every figure the inputs allow, rendered (list of :class:`ReportFigure`)."""
+def _noise_figure(noise):
+    """The Allan deviation of the noise identification the calibration used (``noise.json``)."""
+    from orbcal.report.figures_noise import fig_allan_document
+
+    spec = noise.get("spec", {})
+    source = noise["selected"].replace("_", " ")
+    used = ", ".join(f"{k} = {spec[k]:.4g} {spec['units'][k]}" for k in ("gyro_arw", "gyro_rrw")
+                     if spec.get(k) is not None)
+    return _cap("allan", "Allan deviation of the gyro noise identified from the data", "calibration",
+                "meta.json states no gyro_arw or gyro_rrw, so the calibration assumed what the data show "
+                f"(orbcal noise, docs/noise.md; from {source}: {used or 'nothing resolved'}). "
+                "Log-log overlapping Allan deviation per gyro axis with its 68 % χ² band, the IEEE 952 fit and the "
+                "maximum-likelihood Gauss-Markov + white model.",
+                lambda: fig_allan_document(noise), "")
+
+
+def build_figures(*, dataset, results, closed_loop_runs=None, noise=None):
+    """Every figure the inputs allow, rendered (list of :class:`ReportFigure`); ``noise`` the
+    ``noise.json`` document when the calibration identified the gyro noise from the data."""
     truth = dataset.truth
     figs = []
     bh = extract.bias_history(results)
@@ -155,6 +175,8 @@ def build_figures(*, dataset, results, closed_loop_runs=None):
         "Misalignment history not drawn: no recursive least-squares history (diagnostics key 'rls_history') "
         "among the results (the geometric method was not run)."))
     figs += _unit_figures(results)
+    if noise is not None:
+        figs.append(_noise_figure(noise))
     ne = extract.normalised_errors(extract.with_steps(results), truth)
     figs.append(_cap(
         "normalised", "Normalised estimation errors", "calibration",
@@ -223,10 +245,10 @@ def _prov_value(v) -> str:
 
 
 def render_report(*, dataset, results, headline_method, scenario=None, closed_loop=None, closed_loop_runs=None,
-                  provenance=None, figures=None) -> str:
+                  provenance=None, figures=None, noise=None) -> str:
     """The report's HTML text (see :func:`write_report`); ``figures`` from :func:`build_figures`."""
     e = html.escape
-    figures = build_figures(dataset=dataset, results=results, closed_loop_runs=closed_loop_runs) \
+    figures = build_figures(dataset=dataset, results=results, closed_loop_runs=closed_loop_runs, noise=noise) \
         if figures is None else figures
     by_section = {}
     for f in figures:
@@ -299,7 +321,7 @@ def render_report(*, dataset, results, headline_method, scenario=None, closed_lo
 
 
 def write_report(out_dir, *, dataset, results, headline_method, scenario=None, closed_loop=None,
-                 closed_loop_runs=None, provenance=None) -> Path:
+                 closed_loop_runs=None, provenance=None, noise=None) -> Path:
     """Write ``out_dir/report.html`` (self-contained) and ``out_dir/figures/*.png``.
 
     A figure file of :data:`FIGURE_FILES` that this report does not draw is removed, so the
@@ -327,6 +349,9 @@ def write_report(out_dir, *, dataset, results, headline_method, scenario=None, c
     provenance : dict, optional
         Shown as given; ``orbcal_version``, ``git_revision``, ``dataset`` and ``created_utc``
         are filled in when missing.
+    noise : dict, optional
+        The ``noise.json`` document (:func:`orbcal.sensors.noise_dataset.noise_spec_from_dataset`)
+        when the gyro noise was identified from the data: its Allan figure is drawn.
 
     Returns
     -------
@@ -336,13 +361,14 @@ def write_report(out_dir, *, dataset, results, headline_method, scenario=None, c
     out = Path(out_dir)
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    figures = build_figures(dataset=dataset, results=results, closed_loop_runs=closed_loop_runs)
+    figures = build_figures(dataset=dataset, results=results, closed_loop_runs=closed_loop_runs, noise=noise)
     for f in figures:
         if f.png is not None:
             (fig_dir / f.filename).write_bytes(f.png)
     drawn = {f.filename for f in figures if f.png is not None}
     # a figure of an earlier report in the same folder
-    for name in (set(FIGURE_FILES.values()) | set(UNIT_FIGURE_FILES.values())) - drawn:
+    every = set(FIGURE_FILES.values()) | set(UNIT_FIGURE_FILES.values()) | set(NOISE_FIGURE_FILES.values())
+    for name in every - drawn:
         (fig_dir / name).unlink(missing_ok=True)
     text = render_report(dataset=dataset, results=results, headline_method=headline_method, scenario=scenario,
                          closed_loop=closed_loop, closed_loop_runs=closed_loop_runs, provenance=provenance,

@@ -129,9 +129,16 @@ def _fit_json(fit, gm, ml=None):
     return out
 
 
-def _curve_json(c):
-    return {"tau_s": c.tau.tolist(), "adev": c.adev.tolist(), "adev_lo68": c.lo.tolist(),
-            "adev_hi68": c.hi.tolist(), "edf": c.edf.tolist()}
+def _curve_json(c, fit=None, ml=None, axis=0):
+    """A measured curve, and the fitted models evaluated for the figures: the per-axis IEEE
+    fit at its τ, the joint maximum-likelihood model at every τ (rad/s)."""
+    out = {"tau_s": c.tau.tolist(), "adev": c.adev.tolist(), "adev_lo68": c.lo.tolist(),
+           "adev_hi68": c.hi.tolist(), "edf": c.edf.tolist()}
+    if fit is not None:
+        out["ieee_fit"] = {"tau_s": fit.tau[0].tolist(), "adev": np.sqrt(fit.avar_model[0]).tolist()}
+    if ml is not None:
+        out["gauss_markov_ml_adev"] = np.sqrt(ml.avar(c.tau, axis=axis)).tolist()
+    return out
 
 
 def _fits(name, series, tau_min, per_curve, info):
@@ -245,7 +252,7 @@ def noise_report(result):
              "combined": _fit_json(src.joint, src.gm_joint, src.ml_joint),
              "per_axis": {AXES[i]: _fit_json(src.per_axis[i], src.gm_per_axis[i],
                                              src.ml_per_axis[i] if src.ml_per_axis else None) for i in range(3)},
-             "allan": {AXES[i]: _curve_json(src.curves[i]) for i in range(3)}}
+             "allan": {AXES[i]: _curve_json(src.curves[i], src.per_axis[i], src.ml_joint, i) for i in range(3)}}
         if name == "gyro_minus_star":
             d["note"] = ("the quantization term of gyro minus star is the white phase noise of the "
                          "difference: the star tracker's noise in G (and any gyro angle quantisation)")
