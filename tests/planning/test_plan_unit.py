@@ -82,3 +82,118 @@ def test_the_latency_bound_follows_the_ramp_closed_form(redundant, axis, rate_de
     changes = 4 * np.radians(accel_deg_s2) * np.radians(rate_deg_s)  # two turns: a start and a stop each
     ratio = s_tau / np.sqrt(var_w / changes)
     assert 1.0 <= ratio <= 1.06, ratio
+
+
+def _truth_bound(sc, seed=1):
+    """The bound computed independently: ``unit_bound`` on the simulated (closed-loop) dataset along
+    its true rates and true ``M``, with the per-gyro σ propagated from its covariance."""
+    import orbcal
+    from orbcal.calibration.joint.unit_bound import unit_bound
+    from orbcal.calibration.result import per_gyro_errors
+
+    ds = orbcal.simulate(sc, seed=seed)
+    T = ds.truth
+    w_B = np.column_stack([np.interp(ds.gyro.t, T.t, T.omega_B[:, k]) for k in range(3)])
+    b = unit_bound(ds, T.gyro_matrix, w_B @ dcm_from_quat(T.q_BS_actual), estimate_latency=True)
+    N = T.gyro_matrix.shape[0]
+    cov_M = np.where(np.isfinite(b.cov), b.cov, 0.0)[N:4 * N, N:4 * N]
+    _, _, s_sk, s_ax = per_gyro_errors(T.gyro_matrix, ds.nominal_M, cov_M)
+    und_M = b.undetermined[N:4 * N].reshape(N, 3).any(axis=1)
+    s_sk[und_M], s_ax[und_M] = np.inf, np.inf
+    return ds, b, s_sk, s_ax
+
+
+def test_the_generated_plan_is_on_the_bound_of_its_simulated_flight(redundant):
+    """``orbcal plan`` for the redundant unit (latency declared: the ±90° pairs at half rate are in),
+    flown closed loop: the plan's bound (outages predicted per head) against ``unit_bound`` on the
+    simulated truth, per gyro, per head and for τ."""
+    from orbcal.planning import calibration_sequence, scenario_with_plan
+
+    sc, p = redundant
+    plan = calibration_sequence(p)
+    assert plan.latency_steps
+    ev = evaluate_unit_plan(plan.manoeuvres, p, outages=True)
+    _, flown = scenario_with_plan(sc, plan.manoeuvres)
+    ds, b, s_sk, s_ax = _truth_bound(flown)
+    assert ev["star_samples"] == pytest.approx(ds.star.t.size, rel=0.005)  # the exclusions, predicted per head
+    assert ev["not_determined"] == [n for n, u in zip(b.names, b.undetermined, strict=True) if u] == []
+    np.testing.assert_allclose(ev["sigma_bias_rad_s"], b.sigma[:4], rtol=0.03)
+    np.testing.assert_allclose(ev["sigma_scale"], s_sk, rtol=0.03)
+    np.testing.assert_allclose(ev["sigma_axis_error_rad"], s_ax, rtol=0.03)
+    np.testing.assert_allclose(ev["sigma_alignment_rad"][2], [b.sigma_of(f"alpha_2_{a}") for a in "xyz"], rtol=0.03)
+    assert ev["sigma_latency_s"] == pytest.approx(b.sigma_of("tau"), rel=0.03)
+
+
+def test_a_declared_latency_adds_rate_steps(redundant):
+    from orbcal.planning import PlanSettings, calibration_sequence
+
+    _, p = redundant
+    plan = calibration_sequence(p)
+    turns = [m for m in plan.manoeuvres if m["type"] == "rotate"]
+    steps = [m for m in turns if abs(m["angle_deg"]) == 90.0]
+    assert plan.latency_steps and len(turns) == 12 and len(steps) == 6
+    for k in range(3):  # after each axis's ±360° pair, a ±90° pair at half its rate, same axis and ramps
+        full, half = turns[4 * k], turns[4 * k + 2]
+        assert [m["angle_deg"] for m in turns[4 * k:4 * k + 4]] == [360.0, -360.0, 90.0, -90.0]
+        assert half["axis_B"] == full["axis_B"] and half["accel_deg_s2"] == full["accel_deg_s2"]
+        assert half["rate_deg_s"] == pytest.approx(np.floor(50 * full["rate_deg_s"] + 1e-9) / 100)
+    no_lat = dataclasses.replace(p, latency_s=0.0, latency_stated_s=0.0)
+    assert not calibration_sequence(no_lat).latency_steps
+    assert len(calibration_sequence(no_lat).manoeuvres) == 7
+    off = calibration_sequence(p, PlanSettings(latency_steps=False))
+    assert not off.latency_steps and len(off.manoeuvres) == 7
+    # the steps add rate changes of half the rate: Σ α|Δω| grows 1.5x, so σ_τ shrinks, at most by the
+    # closed form's 1/√1.5 (the ramps' gyro noise alone; at 2.7 °/s and 5-s ramps the star noise adds)
+    s_on = evaluate_unit_plan(plan.manoeuvres, p)["sigma_latency_s"]
+    s_off = evaluate_unit_plan(off.manoeuvres, p)["sigma_latency_s"]
+    assert 1 / np.sqrt(1.5) - 0.01 < s_on / s_off < 0.9
+
+
+def test_a_plan_without_rate_changes_leaves_the_latency_undetermined_by_name(redundant):
+    from orbcal.planning.unit import LATENCY_NOTE
+
+    _, p = redundant
+    ev = evaluate_unit_plan([{"type": "hold", "duration_s": 600.0}], p)
+    assert ev["latency_estimated"] and not ev["latency_determined"]
+    assert "tau" in ev["not_determined"] and not np.isfinite(ev["sigma_latency_s"])
+    assert LATENCY_NOTE in ev["notes"]
+    assert ev["channels_not_determined"] == [1, 2, 3, 4]  # no rotation: every row stays at the prior
+    assert np.isfinite(ev["sigma_bias_rad_s"]).all()  # the hold still determines the biases
+    no_lat = dataclasses.replace(p, latency_s=0.0, latency_stated_s=0.0)
+    ev0 = evaluate_unit_plan([{"type": "hold", "duration_s": 600.0}], no_lat)
+    assert ev0["sigma_latency_s"] is None and "tau" not in ev0["names"]
+
+
+def test_the_triad_through_the_unit_bound_is_the_triad_bound():
+    """A triad with a declared latency is planned with the unit bound: without the latency it gives
+    the triad bound's numbers (crlb_from_trajectory, an independent implementation): b and δK per
+    axis, and each gyro's axis-error angles are two of the δΨ (gyro x: u = z, v = −y)."""
+    from orbcal.planning import PlanSettings, calibration_sequence
+
+    p = build_params(load_scenario("paper"))
+    plan = calibration_sequence(p, PlanSettings(hold_s=30.0, initial_hold_s=60.0))
+    tri = evaluate_plan(plan.manoeuvres, p)
+    uni = evaluate_unit_plan(plan.manoeuvres, p)
+    assert uni["sigma_latency_s"] is None
+    np.testing.assert_allclose(uni["sigma_bias_rad_s"], tri["sigma_bias_rad_s"], rtol=2e-3)
+    np.testing.assert_allclose(uni["sigma_scale"], tri["sigma_scale"], rtol=2e-3)
+    mis = tri["sigma_misalignment_rad"]
+    expect = [[mis[0, 2], mis[0, 1]], [mis[1, 2], mis[1, 0]], [mis[2, 1], mis[2, 0]]]
+    np.testing.assert_allclose(uni["sigma_axis_error_rad"], expect, rtol=5e-3)
+    lat = evaluate_unit_plan(plan.manoeuvres, dataclasses.replace(p, latency_s=0.05, latency_stated_s=0.05))
+    assert 0 < lat["sigma_latency_s"] < 5e-3
+    assert any(n.startswith("a triad with a latency") for n in lat["notes"])
+
+
+def test_optimise_with_a_latency_requirement(redundant):
+    _, p = redundant
+    grid = SearchGrid(rate_fractions=(1.0,), holds_s=(60.0,), initial_holds_s=(60.0, 300.0), repeats=(1, 2))
+    res = optimise_plan(p, Requirement(latency_s=1e-3, bias_rad_s=1 * DEG_PER_H), grid=grid)
+    assert res.feasible and res.plan.latency_steps
+    assert res.evaluation["sigma_latency_s"] <= 1e-3
+    assert any("plans for the healthy unit" in n for n in res.evaluation["notes"])  # gyro 2's failure left out
+    tight = optimise_plan(p, Requirement(latency_s=1e-5), grid=grid)
+    assert not tight.feasible and tight.limiting == ["tau"]
+    no_lat = dataclasses.replace(p, latency_s=0.0, latency_stated_s=0.0)
+    with pytest.raises(OrbcalInputError, match="--require-latency: the scenario declares no"):
+        optimise_plan(no_lat, Requirement(latency_s=1e-3), grid=grid)

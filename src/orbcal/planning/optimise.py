@@ -26,6 +26,8 @@ best found so far; the shortest passing candidate is the least-time plan on the 
 import time
 from dataclasses import dataclass, field, replace
 
+import numpy as np
+
 from orbcal.errors import OrbcalInputError
 from orbcal.planning.evaluate import evaluate_plan
 from orbcal.planning.sequence import Plan, PlanSettings, calibration_sequence
@@ -153,6 +155,14 @@ def optimise_plan(params, requirement: Requirement, *, base: PlanSettings | None
     OptimiseResult
     """
     t_start = time.perf_counter()
+    notes = []
+    fail = getattr(params, "failure_time", None)
+    if fail is not None and np.isfinite(fail).any():
+        # a failure at a fixed time would make a longer plan worse (the search's premise); plan for the unit
+        gyros = ", ".join(f"{i + 1} ({fail[i]:g} s)" for i in np.flatnonzero(np.isfinite(fail)))
+        notes.append(f"the search plans for the healthy unit: the scenario's failure of gyro(s) {gyros} is left out "
+                     "(a failure at a fixed time makes a longer plan worse); --evaluate the plan to see it")
+        params = replace(params, failure_time=None)
     base = replace(base or PlanSettings(), boresight_turn=True)
     grid = grid or SearchGrid()
     H0 = sorted(float(h) for h in grid.initial_holds_s)
@@ -182,6 +192,7 @@ def optimise_plan(params, requirement: Requirement, *, base: PlanSettings | None
 
     def done(feasible, best, reason=""):
         r, lim, ev, plan = best
+        ev["notes"] = notes + ev["notes"]
         return OptimiseResult(feasible, plan, ev, r, lim, len(evaluated), len(plans), time.perf_counter() - t_start,
                               reason, trace)
 
