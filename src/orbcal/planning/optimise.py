@@ -31,7 +31,7 @@ import numpy as np
 from orbcal.errors import OrbcalInputError
 from orbcal.planning.evaluate import evaluate_plan
 from orbcal.planning.sequence import Plan, PlanSettings, calibration_sequence
-from orbcal.planning.unit import evaluate_unit_plan, uses_unit_bound
+from orbcal.planning.unit import declares_latency, evaluate_unit_plan, uses_unit_bound
 
 __all__ = ["Requirement", "SearchGrid", "OptimiseResult", "optimise_plan", "requirement_ratio"]
 
@@ -155,6 +155,9 @@ def optimise_plan(params, requirement: Requirement, *, base: PlanSettings | None
     OptimiseResult
     """
     t_start = time.perf_counter()
+    if requirement.latency_s is not None and not declares_latency(params):
+        raise OrbcalInputError("--require-latency: the scenario declares no star-tracker latency "
+                               "(star_tracker.latency_s), so none is estimated")
     notes = []
     fail = getattr(params, "failure_time", None)
     if fail is not None and np.isfinite(fail).any():
