@@ -188,3 +188,48 @@ def test_redundant_within_3_sigma_and_on_the_bound(redundant):
     d = (est_rw - est_b) / sig_rw
     assert np.all(np.abs(d[~und]) < 0.6), d
     assert r.star_latency_s_sigma < 1.2 * bound.sigma_of("tau")
+
+
+DRIVER = r'''
+import json, sys
+import numpy as np
+sys.path.insert(0, {here!r})
+from _unit_data import cone, perturb, sequence, unit_dataset
+from orbcal.attitude.quaternion import quat_exp
+from orbcal.calibration.joint.unit_ekf import calibrate_unit_ekf
+H = cone(4)
+rng = np.random.default_rng(0)
+M, b = perturb(H, rng), rng.normal(0, 1e-4, 4)
+ds = unit_dataset(1, H, M, b, manoeuvres=sequence(angle=0.6, rate=0.05, accel=0.02, hold=3.0), tau=0.05,
+                  tau_prior=0.02, fail=(2, 50.0), heads={{1: (quat_exp(np.array([np.pi / 2, 0, 0])),
+                                                            np.array([2e-4, -3e-4, 1e-4]), (3e-5, 3e-5, 2e-4))}})
+r = calibrate_unit_ekf(ds, estimate_latency=True)
+print(json.dumps({{"b": r.bias_G.tolist(), "M": r.M.ravel().tolist(), "P": r.covariance.ravel().tolist(),
+                  "tau": r.star_latency_s, "n": int(ds.gyro.t.size)}}))
+'''
+
+
+def test_same_numbers_with_the_jit_off():
+    import json
+    import os
+    import subprocess
+
+    import numba
+
+    from orbcal.calibration.joint import _unit_ekf_kernels
+
+    assert isinstance(_unit_ekf_kernels.run_unit_filter, numba.core.registry.CPUDispatcher)
+    code = DRIVER.format(here=str(Path(__file__).parent))
+    env = dict(os.environ)
+    runs = []
+    for jit_off in ("0", "1"):
+        env["NUMBA_DISABLE_JIT"] = jit_off
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, out.stderr
+        runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    a, b = runs
+    assert a["n"] > 800
+    np.testing.assert_allclose(a["b"], b["b"], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(a["M"], b["M"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a["tau"], b["tau"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a["P"], b["P"], rtol=1e-8, atol=1e-30)
