@@ -129,7 +129,17 @@ def test_the_same_instant_on_every_time_system(tmp_path, ts, tag):
     """2020-01-01T00:00:00 UTC: TAI − UTC = 37 s, TT − TAI = 32.184 s, TAI − GPS = 19 s."""
     d = read_aem(put(tmp_path, v2_90z((tag,), ts=ts)), epoch="2020-01-01T00:00:00", time_system="UTC")
     assert d.segments[0].time_system == ts
-    assert abs(d.t[0]) < US
+    assert d.t[0] == 0.0  # whole seconds, and the fraction from its own digits: exact
+
+
+def test_utc_of_the_1960s_follows_the_iers_drift_formula(tmp_path):
+    """Before 1972 TAI − UTC drifted: 3.6401300 s + (MJD − 38761) × 0.001296 s from 1965-03-01 to
+    1965-07-01 (IERS, Bulletin C / tai-utc.dat), so a UTC day then lasted 86400.001296 SI s."""
+    d = read_aem(put(tmp_path, v2_90z(("1965-06-01T00:00:00", "1965-06-02T00:00:00"))), epoch="1965-06-01T00:00:00")
+    assert d.t[1] == pytest.approx(86400.0 + 0.001296, abs=1e-9)
+    tai_minus_utc = 3.6401300 + (38912 - 38761) * 0.001296  # 1965-06-01 is MJD 38912
+    d = read_aem(put(tmp_path, v2_90z(("1965-06-01T00:00:00",))), epoch="1965-06-01T00:00:00", time_system="TAI")
+    assert d.t[0] == pytest.approx(tai_minus_utc, abs=1e-9)
 
 
 @pytest.mark.parametrize("ts, t_expected", [("TT", -32.184), ("GPS", 19.0), ("TAI", 0.0)])

@@ -51,6 +51,7 @@ SCALES = ("UTC", "TAI", "TT", "GPS")
 TIME_SYSTEMS = SCALES
 GPS_MINUS_TAI_S = -19.0  # GPS = TAI − 19 s (constant since 1980-01-06, IS-GPS-200)
 TT_MINUS_TAI_S = 32.184
+_TT_WHOLE_S, _TT_SUB_S = 32.0, 0.184  # its parts, each exact as written (32.184 - 32 is not 0.184)
 DEFAULT_EPOCH = "2000-01-01T12:00:00"  # t = 0 when no epoch is given (J2000.0's label, on the named scale)
 _DAY_S = 86400.0
 _MJD0 = 2400000.5
@@ -167,8 +168,7 @@ def _to_instants(y, mo, d, h, mi, s, frac, good, scale, utc_from=1972) -> Instan
     elif scale == "GPS":
         sec = sec - GPS_MINUS_TAI_S
     elif scale == "TT":
-        whole = np.floor(TT_MINUS_TAI_S)
-        sec, sub = sec - whole, sub - (TT_MINUS_TAI_S - whole)
+        sec, sub = sec - _TT_WHOLE_S, sub - _TT_SUB_S
     z = np.zeros(n)
     return Instants(np.where(good, mjd, 0.0), np.where(good, sec, 0.0), np.where(good, frac, z), ~good,
                     tuple(notes), np.where(good, sub, z))
