@@ -233,3 +233,30 @@ def test_same_numbers_with_the_jit_off():
     np.testing.assert_allclose(a["M"], b["M"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(a["tau"], b["tau"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(a["P"], b["P"], rtol=1e-8, atol=1e-30)
+
+
+def test_outliers_of_both_heads_are_screened_gated_and_counted():
+    from orbcal.attitude.quaternion import qmul
+    from orbcal.calibration.joint.status import StarStatus
+
+    H = cone(4)
+    rng = np.random.default_rng(0)
+    M, b = perturb(H, rng), rng.normal(0, 1e-4, 4)
+    ds = unit_dataset(1, H, M, b, heads={1: (Q_HEAD_1, ALPHA_1, (3e-5, 3e-5, 2e-4))})
+    q = ds.star.q_IS.copy()
+    idx = np.concatenate([[0, 1], np.sort(rng.choice(np.arange(2, q.shape[0]), 40, replace=False))])
+    axis = rng.standard_normal((idx.size, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    q[idx] = qmul(q[idx], quat_exp(axis * rng.uniform(0.5, 5.0, idx.size)[:, None] * np.pi / 180))
+    bad = dataclasses.replace(ds, star=dataclasses.replace(ds.star, q_IS=q))
+    clean, r = calibrate_unit_ekf(ds), calibrate_unit_ekf(bad)
+    st = r.diagnostics["star_status"]
+    assert set(idx) <= set(np.flatnonzero(np.isin(st, (StarStatus.REJECTED, StarStatus.SCREENED))))
+    assert idx.size <= r.diagnostics["rejected_star_samples"] <= idx.size + 3
+    assert any("rejected as outliers" in w for w in r.warnings)
+    sig = np.sqrt(np.diag(clean.covariance))
+    assert np.all(np.abs(_params(r) - _params(clean)) < 0.1 * sig)
+    r2 = calibrate_unit_ekf(bad, screen=False)  # the NIS gate alone after the start
+    assert r2.diagnostics["gated_star_samples"] >= idx.size - 2
+    z = (_params(r2) - np.concatenate([b, M.ravel()])) / np.sqrt(np.diag(r2.covariance))
+    assert np.all(np.abs(z) < 3.0), z
