@@ -132,21 +132,21 @@ def test_a_declared_latency_adds_rate_steps(redundant):
     turns = [m for m in plan.manoeuvres if m["type"] == "rotate"]
     steps = [m for m in turns if abs(m["angle_deg"]) == 90.0]
     assert plan.latency_steps and len(turns) == 12 and len(steps) == 6
-    for k in range(3):  # after each axis's ±360° pair, a ±90° pair at half its rate, same axis and ramps
-        full, half = turns[4 * k], turns[4 * k + 2]
-        assert [m["angle_deg"] for m in turns[4 * k:4 * k + 4]] == [360.0, -360.0, 90.0, -90.0]
-        assert half["axis_B"] == full["axis_B"] and half["accel_deg_s2"] == full["accel_deg_s2"]
-        assert half["rate_deg_s"] == pytest.approx(np.floor(50 * full["rate_deg_s"] + 1e-9) / 100)
+    for k in range(3):  # after each axis's ±360° pair a +90°, −90° reversal: same axis, rate and ramps, no hold
+        block = turns[4 * k:4 * k + 4]
+        assert [m["angle_deg"] for m in block] == [360.0, -360.0, 90.0, -90.0]
+        assert all(m[key] == block[0][key] for m in block for key in ("axis_B", "rate_deg_s", "accel_deg_s2"))
+        assert [m["hold_after_s"] for m in block] == [120.0, 120.0, 0.0, 120.0]
     no_lat = dataclasses.replace(p, latency_s=0.0, latency_stated_s=0.0)
     assert not calibration_sequence(no_lat).latency_steps
     assert len(calibration_sequence(no_lat).manoeuvres) == 7
     off = calibration_sequence(p, PlanSettings(latency_steps=False))
     assert not off.latency_steps and len(off.manoeuvres) == 7
-    # the steps add rate changes of half the rate: Σ α|Δω| grows 1.5x, so σ_τ shrinks, at most by the
-    # closed form's 1/√1.5 (the ramps' gyro noise alone; at 2.7 °/s and 5-s ramps the star noise adds)
+    # the reversal changes the rate by 2ω in one ramp of twice the length: Σ α|Δω| doubles about each
+    # axis, so σ_τ shrinks by about the closed form's 1/√2 (the ramps' gyro noise; the star noise adds a little)
     s_on = evaluate_unit_plan(plan.manoeuvres, p)["sigma_latency_s"]
     s_off = evaluate_unit_plan(off.manoeuvres, p)["sigma_latency_s"]
-    assert 1 / np.sqrt(1.5) - 0.01 < s_on / s_off < 0.9
+    assert 1 / np.sqrt(2) - 0.01 < s_on / s_off < 0.76
 
 
 def test_a_plan_without_rate_changes_leaves_the_latency_undetermined_by_name(redundant):

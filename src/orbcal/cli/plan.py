@@ -53,9 +53,9 @@ def _print_plan(plan):
     console.print(f"initial hold {plan.manoeuvres[0]['duration_s']:.0f} s, hold after each turn {s.hold_s:.0f} s, "
                   f"turn blocks flown {s.repeat}x", markup=False)
     if plan.latency_steps:
-        console.print("after each axis's ±360° pair a ±90° pair at half the rate: rate changes that show the "
-                      "star tracker's latency (a constant-rate turn cannot tell it from a misalignment about the "
-                      "rate axis)", markup=False, soft_wrap=True)
+        console.print("after each axis's ±360° pair a +90°, −90° reversal: rate changes that show the star "
+                      "tracker's latency (a constant-rate turn cannot tell it from a misalignment about the rate "
+                      "axis)", markup=False, soft_wrap=True)
 
 
 def _print_bound(ev, title, requirement=None):
@@ -228,8 +228,8 @@ def plan_command(
         help="required latency 1σ (ms; the scenario must declare a star-tracker latency)")] = None,
     latency_steps: Annotated[bool | None, typer.Option(
         "--latency-steps/--no-latency-steps",
-        help="add a ±90° pair at half the rate after each axis's turns (rate changes that show the "
-             "latency; default: when the scenario declares a latency)")] = None,
+        help="add a +90°, −90° reversal after each axis's turns (rate changes that show the latency; "
+             "default: when the scenario declares a latency)")] = None,
     min_hold_s: Annotated[float, typer.Option(
         help="--optimise: shortest hold after a turn it may choose (s; 120 s suits the paper's methods)")] = 30.0,
     json_out: Annotated[Path | None, typer.Option("--json", help="also write the numbers as JSON")] = None,

@@ -11,7 +11,7 @@ hold, the turn blocks repeated); the search chooses, on the grid of :class:`Sear
 
 A unit of N gyros, several heads or a declared latency (:func:`~orbcal.planning.unit.uses_unit_bound`)
 is evaluated with the general unit's bound, the latency estimated when the scenario declares
-one; such plans carry the ±90° pairs at half the rate (``PlanSettings.latency_steps``).
+one; such plans carry the ±90° reversals (``PlanSettings.latency_steps``).
 
 The search assumes that more data never worsens the bound: a longer initial hold or one
 more repetition can only add information, so for each (rate, hold) pair the candidates

@@ -13,10 +13,10 @@ The default plan (``docs/planning.md``):
    makes only column j of ``M`` observable, so the boresight turn is what determines the
    boresight column;
 3. when the scenario declares a star-tracker latency (``latency_steps``, default: then), a
-   +90°, −90° pair at half the rate after each axis's ±360° pair: τ shows only where the
-   rate changes (a constant-rate turn cannot tell it from a rotation about the rate axis,
-   ``docs/planning.md``), and a second rate moves the offset ``−ω τ`` that a mounting error
-   does not;
+   +90°, −90° reversal (no hold between) at the same rate after each axis's ±360° pair: τ
+   shows only where the rate changes (a constant-rate turn cannot tell it from a rotation
+   about the rate axis, ``docs/planning.md``); the reversal doubles the rate changes about the
+   axis at a quarter of the time of another ±360° pair;
 4. all of it ``repeat`` times (the initial hold once).
 
 Rates and accelerations are the largest the wheels and sensors allow
@@ -58,8 +58,8 @@ class PlanSettings:
     hold_s : the hold after each turn (s). initial_hold_s : the first hold (s).
     repeat : how many times the turn blocks are flown.
     boresight_turn : include the ±360° pair about the boresight.
-    latency_steps : add the ±90° pair at half the rate after each axis's turns (rate changes
-        for the latency); ``None``: when the scenario declares a latency.
+    latency_steps : add the ±90° reversal after each axis's turns (rate changes for the
+        latency); ``None``: when the scenario declares a latency.
     """
 
     boresight_B: tuple | None = None
@@ -89,7 +89,7 @@ class Plan:
     duration_s : float
     settings : PlanSettings
     latency_steps : bool
-        The ±90° pairs at half the rate are in the plan.
+        The ±90° reversals are in the plan.
     """
 
     manoeuvres: list
@@ -155,15 +155,15 @@ def calibration_sequence(params, settings: PlanSettings | None = None) -> Plan:
         for k, (lim, w, acc) in enumerate(zip(limits, rates, accels, strict=True)):
             role = AXIS_ROLES[k]
             passes = f" (pass {r + 1})" if s.repeat > 1 else ""
-            turns = [(360.0, w, "")]
-            if steps:
-                turns.append((90.0, _round_down(0.5 * w / DEG, 0.01) * DEG, ", half rate: rate steps for the latency"))
-            for angle, rate, why in turns:
-                for sign in (1.0, -1.0):
+            turns = [(360.0, s.hold_s, s.hold_s, "")]
+            if steps:  # a reversal without a hold between: the rate changes by 2ω in one ramp
+                turns.append((90.0, 0.0, s.hold_s, ", reversal: rate changes for the latency"))
+            for angle, hold_plus, hold_minus, why in turns:
+                for sign, hold in ((1.0, hold_plus), (-1.0, hold_minus)):
                     man.append({
                         "type": "rotate", "axis_B": [float(x) for x in lim.axis_B], "angle_deg": angle * sign,
-                        "rate_deg_s": round(rate / DEG, 6), "accel_deg_s2": round(acc / DEG, 6),
-                        "hold_after_s": float(s.hold_s),
+                        "rate_deg_s": round(w / DEG, 6), "accel_deg_s2": round(acc / DEG, 6),
+                        "hold_after_s": float(hold),
                         "label": f"{'+' if sign > 0 else '-'}{angle:g} about {_axis_label(lim.axis_B)} ({role}{why})"
                                  + passes,
                     })

@@ -71,7 +71,7 @@ def test_the_default_plan_of_a_unit_with_a_latency_has_rate_steps(tmp_path):
     out = tmp_path / "plan.toml"
     res = _plan("--scenario", "redundant", "--out", str(out))
     assert res.exit_code == 0, res.output
-    assert "a ±90° pair at half the rate" in _flat(res.output)
+    assert "after each axis's ±360° pair a +90°, −90° reversal" in _flat(res.output)
     doc = tomllib.loads(out.read_text())
     info = doc["calibration_plan"]
     assert info["latency_steps"] is True
