@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from orbcal.sensors.noise_ml import fit_gauss_markov_ml
+from orbcal.sensors.noise_ml import LR_MIN, fit_gauss_markov_ml
 from orbcal.sensors.noise_whittle import expected_periodogram, periodogram, whittle_kernel
 from orbcal.units import DEG_PER_H, DEG_PER_SQRT_H
 
@@ -85,10 +85,13 @@ def test_ml_sigma_is_honest_over_50_seeds():
     # information on σ lies below 0.01 Hz). The Cramér-Rao σ of σ here is 12 %: the white
     # noise is only 1/1.85 of the Gauss-Markov's low-frequency level
     dt, n = 2.0, 10_800
-    est, sd, tau, z_arw, cover = [], [], [], [], 0
+    est, sd, tau, z_arw, cover, gated = [], [], [], [], 0, 0
     for seed in range(50):
-        r = fit_gauss_markov_ml([_gm_white(np.random.default_rng(1000 + seed), n, dt)], dt)
+        # the estimator's σ over every seed (lr_min=0: no seed left out for its low
+        # likelihood gain over white noise, which would bias the spread)
+        r = fit_gauss_markov_ml([_gm_white(np.random.default_rng(1000 + seed), n, dt)], dt, lr_min=0.0)
         assert r.resolved
+        gated += r.lr_white < LR_MIN
         est.append(r.sigma.value)
         sd.append(r.sigma.sigma)
         tau.append(r.tau_c)
@@ -101,6 +104,7 @@ def test_ml_sigma_is_honest_over_50_seeds():
     assert cover >= 44  # 2σ intervals: 47.7 expected of 50
     assert 0.8 < np.median(tau) / TAU_C < 1.25
     assert 0.8 < math.sqrt(np.mean(np.square(z_arw))) < 1.2  # the ARW's σ too (150 axis-records)
+    assert gated <= 2  # by default, a bound instead of a value for 1 of these 50 (0.52 ± 0.14 σ)
 
 
 def test_white_phase_and_the_three_axes_jointly():
@@ -123,3 +127,13 @@ def test_too_short_a_record_gives_an_upper_bound_and_its_reason():
     assert r.sigma.upper > SIGMA and "not resolved" in r.sigma.reason
     per_axis = fit_gauss_markov_ml([y[:, 0]], dt, axes=(0,))
     assert not per_axis.resolved and per_axis.sigma.upper > SIGMA
+
+
+def test_white_noise_alone_resolves_no_gauss_markov():
+    # σ ≥ 0 and a searched τ_c make a chance bump look like a term: the likelihood-ratio gate
+    # (LR_MIN) keeps white noise unresolved; 20 seeds of 6 h × 3 axes at 2 s
+    for seed in range(20):
+        y = np.random.default_rng(2000 + seed).standard_normal((10_800, 3)) * ARW / math.sqrt(2.0)
+        r = fit_gauss_markov_ml([y], 2.0)
+        assert not r.resolved and r.sigma.upper > 0 and r.lr_white < LR_MIN
+        assert all(abs(t.value / ARW - 1) < 0.05 for t in r.arw)

@@ -79,7 +79,7 @@ def _ml_json(ml):
     """The maximum-likelihood block of a :class:`orbcal.sensors.noise_ml.GaussMarkovML`."""
     out = {"method": ml.method, "resolved": ml.resolved, "sigma": _term_json(ml.sigma, "GM"),
            "tau_c_s": ml.tau_c, "tau_c_sigma_s": ml.tau_c_sigma, "tau_c_search_range_s": list(ml.tau_c_bounds),
-           "neg_loglik": ml.neg_loglik, "n_frequencies": ml.n_freq}
+           "neg_loglik": ml.neg_loglik, "lr_over_white": ml.lr_white, "n_frequencies": ml.n_freq}
     if len(ml.arw) == 1:
         out["gyro_arw"] = _term_json(ml.arw[0], "N")
         out["white_phase"] = _term_json(ml.white_phase[0], "Q")
@@ -155,8 +155,8 @@ def _fits(name, series, tau_min, per_curve, info):
         segs, dt = rate_segments(series)
         ml_joint = fit_gauss_markov_ml(segs, dt)
         ml_axis = [fit_gauss_markov_ml([s[:, i] for s in segs], dt, axes=(0,)) for i in range(3)]
-    except DatasetError as e:
-        info["maximum_likelihood_not_done"] = str(e)
+    except (DatasetError, np.linalg.LinAlgError) as e:  # too short, or no noise to fit (a constant record)
+        info["maximum_likelihood_not_done"] = str(e) or type(e).__name__
     return SourceFits(name, curves, per_axis, joint, gm_axis, gm_joint, tau_min, info, ml_joint, ml_axis)
 
 

@@ -39,11 +39,15 @@ from orbcal.errors import DatasetError
 from orbcal.sensors.noise_id import TermFit
 from orbcal.sensors.noise_whittle import expected_periodogram, periodogram, whittle_kernel
 
-__all__ = ["MIN_ML_SEGMENT", "GaussMarkovML", "fit_gauss_markov_ml", "rate_segments"]
+__all__ = ["MIN_ML_SEGMENT", "LR_MIN", "GaussMarkovML", "fit_gauss_markov_ml", "rate_segments"]
 
 MIN_ML_SEGMENT = 64  # samples: a shorter gap-free segment is left out of the likelihood
 _DLOG_TAU = 1e-3  # relative step of the numerical ∂/∂ln τ_c
 _EDGE = 0.05  # ln τ_c within this of a search bound: at the edge
+# 2Δln L of the Gauss-Markov term over white noise alone that resolves it: on white noise
+# (60 seeded 6 h records × 3 axes) its 98th percentile is 7.3, its maximum 8.5; τ_c is
+# searched, so the χ²₁ quantiles do not apply
+LR_MIN = 9.0
 
 
 @dataclass(frozen=True)
@@ -66,7 +70,9 @@ class GaussMarkovML:
         Covariance of ``(σ², ln τ_c, N²_0, Q²_0, N²_1, …)`` (the variances' free ones; a
         variance at its zero bound has zero rows).
     resolved : bool
-        σ resolved (σ_σ ≤ σ/2 and τ_c not at a search bound).
+        σ resolved: σ_σ ≤ σ/2, τ_c not at a search bound, and ``lr_white ≥ LR_MIN``.
+    lr_white : float
+        ``2 Δln L`` of the fit over white noise alone (σ = 0).
     """
 
     sigma: TermFit
@@ -79,6 +85,7 @@ class GaussMarkovML:
     n_freq: int
     cov: np.ndarray
     resolved: bool
+    lr_white: float = math.nan
     method: str = "debiased Whittle likelihood of the rate periodogram (exact AR(1) + white + white phase)"
 
     def avar(self, tau, axis=0):
@@ -129,11 +136,14 @@ class _Problem:
         return 1 + len(self.axes) * (2 if self.fit_phase else 1)
 
 
-def _score(prob, g, theta, n_iter=40):
-    """Fisher scoring for the variances at one τ_c (θ ≥ 0); returns θ, −ln L, Fisher (of θ)."""
+def _score(prob, g, theta, n_iter=40, white_only=False):
+    """Fisher scoring for the variances at one τ_c (θ ≥ 0; σ² = 0 held for ``white_only``);
+    returns θ, −ln L, Fisher (of θ)."""
     theta = theta.copy()
     p = theta.size
     free = np.ones(p, bool)
+    if white_only:
+        theta[0], free[0] = 0.0, False
     G, F = np.zeros(p), np.zeros((p, p))
     nll = math.inf
     for _ in range(n_iter):
@@ -168,7 +178,7 @@ def _start(prob, g):
     return theta
 
 
-def fit_gauss_markov_ml(segments, dt, *, axes=(0, 1, 2), fit_phase=True, n_grid=16):
+def fit_gauss_markov_ml(segments, dt, *, axes=(0, 1, 2), fit_phase=True, n_grid=16, lr_min=LR_MIN):
     """Maximum-likelihood Gauss-Markov σ, τ_c with per-axis ARW and white phase.
 
     Parameters
@@ -184,16 +194,21 @@ def fit_gauss_markov_ml(segments, dt, *, axes=(0, 1, 2), fit_phase=True, n_grid=
         Also fit a white phase term Q per axis.
     n_grid : int
         Points of the log grid of τ_c before Brent's method refines the best.
+    lr_min : float
+        The least ``2Δln L`` over white noise alone that resolves σ (default :data:`LR_MIN`).
 
     Returns
     -------
     GaussMarkovML
-        A σ with ``sigma_σ > σ/2`` or a τ_c at a bound of its search range is unresolved: a
+        A σ with ``sigma_σ > σ/2``, a τ_c at a bound of its search range, or a likelihood
+        gain over white noise alone under :data:`LR_MIN` is unresolved: a
         2σ upper bound (the largest ``σ² + 2 sd(σ²)`` over the τ_c whose profile likelihood
         is within Δ(−ln L) = 2 of the best) and the reason, never a made-up value.
     """
     segs = [np.asarray(s, float) for s in segments if np.asarray(s).shape[0] >= MIN_ML_SEGMENT]
     segs = [s[:, None] if s.ndim == 1 else s for s in segs]
+    if segs and any(not np.any(np.diff(s[:, a]) != 0) for s in segs for a in axes):
+        raise DatasetError("Gauss-Markov likelihood: a constant record (no noise to fit)")
     if not segs:
         raise DatasetError(f"Gauss-Markov likelihood: no gap-free segment of {MIN_ML_SEGMENT} or more samples")
     axes = tuple(axes)
@@ -227,11 +242,15 @@ def fit_gauss_markov_ml(segments, dt, *, axes=(0, 1, 2), fit_phase=True, n_grid=
         theta, nll = cache[best]
     tau_c = math.exp(best)
     cov = _covariance(prob, theta, tau_c)
+    g = prob.g_gm(tau_c)
+    nll_white = _score(prob, g, theta, white_only=True)[1]
+    lr = 2.0 * (nll_white - nll)  # the likelihood-ratio statistic against no Gauss-Markov term
     at_edge = best - math.log(bounds[0]) < _EDGE or math.log(bounds[1]) - best < _EDGE
     s2, sd_s2 = theta[0], math.sqrt(max(cov[0, 0], 0.0))
     sigma = math.sqrt(s2)
     sd_sigma = sd_s2 / (2.0 * sigma) if sigma > 0 else math.inf
-    resolved = bool(sigma > 0 and np.isfinite(sd_sigma) and sd_sigma <= 0.5 * sigma and not at_edge)
+    resolved = bool(sigma > 0 and np.isfinite(sd_sigma) and sd_sigma <= 0.5 * sigma and not at_edge
+                    and lr >= lr_min)
     if resolved:
         sig = TermFit("GM", sigma, sd_sigma, None, None)
         tau_sd = tau_c * math.sqrt(max(cov[1, 1], 0.0))
@@ -242,6 +261,8 @@ def fit_gauss_markov_ml(segments, dt, *, axes=(0, 1, 2), fit_phase=True, n_grid=
                    f"{bounds[0]:.3g}–{bounds[1]:.3g} s)")
         elif sigma <= 0:
             why = "σ at the zero bound"
+        elif lr < lr_min:
+            why = f"the Gauss-Markov term raises 2 ln L by {lr:.2g} < {lr_min:g} over white noise alone"
         else:
             why = f"σ = {sigma:.3g} ± {sd_sigma:.3g} rad/s: its 1σ is more than half the value"
         sig = TermFit("GM", None, None, upper, f"not resolved by the data ({why}); 2σ upper bound over the "
@@ -255,7 +276,7 @@ def fit_gauss_markov_ml(segments, dt, *, axes=(0, 1, 2), fit_phase=True, n_grid=
                      else TermFit("Q", None, None, 0.0, "not fitted"))
     return GaussMarkovML(sigma=sig, tau_c=tau_c, tau_c_sigma=tau_sd, tau_c_bounds=bounds, arw=arw,
                          white_phase=phase, neg_loglik=float(nll), n_freq=prob.n * len(axes), cov=cov,
-                         resolved=resolved)
+                         resolved=resolved, lr_white=float(lr))
 
 
 def _term(name, v2, var2):
@@ -282,7 +303,7 @@ def _covariance(prob, theta, tau_c):
     stride = 2 if prob.fit_phase else 1
     for a in range(len(prob.axes)):
         kn = 1 + a * stride
-        S = theta[0] * g + theta[kn] + (theta[kn + 1] * prob.g_phase if prob.fit_phase else 0.0)
+        S = np.maximum(theta[0] * g + theta[kn] + (theta[kn + 1] * prob.g_phase if prob.fit_phase else 0.0), 1e-300)
         w = dg / S**2
         F[1, 1] += dg @ w
         F[1, 0] += g @ w
