@@ -19,7 +19,9 @@ from typer.testing import CliRunner
 from orbcal.calibration.gyro_unit import per_gyro_errors
 from orbcal.cli.app import app
 from orbcal.errors import ScenarioError
+from orbcal.guidance.segments import build_segments
 from orbcal.scenario import build_params, load_scenario, scenario_from_dict
+from orbcal.scenario.builder import manoeuvre_list
 from orbcal.sim.output import write_simulation
 from orbcal.sim.simulator import simulate
 from orbcal.telemetry.reader import read_dataset
@@ -139,7 +141,10 @@ def test_redundant_builtin_as_briefed():
     b1, b2 = (Rotation.from_quat(q, scalar_first=True).apply([0, 0, 1]) for q in p.q_BS_heads)
     assert np.degrees(np.arccos(b1 @ b2)) == pytest.approx(90.0, abs=1e-9)
     assert p.latency_s == 0.05 and p.head_ids == (1, 2)
-    assert np.isfinite(p.failure_time).sum() == 1 and np.nanmin(p.failure_time) == pytest.approx(3580.0 / 2, abs=1)
+    # gyro 2 fails half-way through the sequence (its length is the manoeuvre list's: others edit it)
+    t_end = build_segments(manoeuvre_list(p.scenario), p.q_IB0).t_end
+    assert np.isfinite(p.failure_time).sum() == 1 and np.isfinite(p.failure_time[1])
+    assert np.nanmin(p.failure_time) == pytest.approx(t_end / 2, abs=1)
 
 
 def test_six_gyro_example_runs_and_reads(tmp_path):
@@ -267,6 +272,6 @@ def test_dispersions_draw_per_gyro_and_per_head_keys():
     assert np.shape(draws["gyro.bias_rad_s"]) == (4,) and np.shape(draws["gyro.axis_error_rad"]) == (4, 2)
     assert np.all(np.asarray(draws["gyro.axis_error_rad"]) != 0.0)  # every component: no diagonal rule here
     assert drawn.star_tracker.heads[1].mounting_error_rad == draws["star_tracker.heads.1.mounting_error_rad"]
-    assert drawn.gyro.failure_time_s == {2: 1790.0}
+    assert drawn.gyro.failure_time_s == {int(k): v for k, v in d["gyro"]["failure_time_s"].items()}  # not dispersed
     p = build_params(drawn)
     assert p.n_ax == 4 and np.array_equal(p.b0, draws["gyro.bias_rad_s"])

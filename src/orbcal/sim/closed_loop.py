@@ -6,7 +6,9 @@ Flown twice on the same scenario and noise seed:
   propagated with the raw gyro between star-tracker samples;
 - ``compensated``: the controller uses the onboard Kalman filter (MEKF, attitude and residual
   bias, with a torque-model rate filter) fed with the calibrated gyro ``M⁻¹(ω* − b)``, the
-  calibration coming from a preceding calibration run (not from the truth).
+  calibration coming from a preceding calibration run (not from the truth); with several
+  tracker heads it also applies their estimated relative alignments, and an estimated
+  latency replaces the stated one.
 
 Metrics over the hold after the slew, truth against command. The pointing error is that of
 the body frame as the star tracker realises it (``q_IS,true ⊗ conj(q_BS nominal)``): the
@@ -106,7 +108,7 @@ def run_closed_loop(params: SimParams, calibration: CalibrationResult, *, seed: 
     "compensated": SimResult})``. ``params`` is the calibration scenario's (its satellite)."""
     exp = experiment_params(params)
     raw = simulate(exp, seed=seed, knowledge="sensors", correction=OnboardCorrection.raw(exp))
-    corr = OnboardCorrection(M=np.asarray(calibration.M, float), b=np.asarray(calibration.bias_G, float))
+    corr = OnboardCorrection.from_calibration(exp, calibration)
     comp = simulate(exp, seed=seed, knowledge="kalman", correction=corr)
     mu, mc = hold_metrics(raw), hold_metrics(comp)
     def ratio(a, b):  # None (JSON null) where undefined: a perfect compensated run

@@ -8,10 +8,12 @@ each field documented there once with its unit. Random numbers are drawn beforeh
 or without the JIT.
 
 Timing: at each dynamics step ``k`` (``t_k = k dt``) the sensors due at ``t_k`` sample the
-state at ``t_k``; the controller runs at every gyro sample on the onboard knowledge of that
-instant (zero latency) and its torque is held until the next, as is the gravity-gradient
-torque (computed at the gyro samples: it changes on the orbit's time scale); the wheel
-limits are checked at every step; then one RK4 step.
+state at ``t_k``; the onboard software runs at every gyro sample: it propagates its estimate
+with the gyro row (its live channels, :mod:`orbcal.sim.onboard`), takes every star-tracker
+fix delivered by then (a fix is delivered the tracker's latency after its measurement
+instant), and the controller runs on that knowledge; its torque is held until the next
+sample, as is the gravity-gradient torque (computed at the gyro samples: it changes on the
+orbit's time scale); the wheel limits are checked at every step; then one RK4 step.
 """
 
 
@@ -22,8 +24,6 @@ import numpy as np
 from orbcal._jit import jit
 from orbcal.attitude.kernels import (
     coning_increment_into,
-    qconj_into,
-    qmul_into,
     qpropagate_inplace,
     rotate_inv_into,
 )
@@ -31,7 +31,7 @@ from orbcal.control.pd import cross_into, momentum_into, pd_torque_into
 from orbcal.dynamics.orbit import gravity_gradient_into, orbit_position_unit_cs
 from orbcal.dynamics.rigid_flex import rk4_step
 from orbcal.dynamics.wheels import wheel_command_into, wheel_limit_into
-from orbcal.estimation.mekf import mekf_propagate, mekf_update
+from orbcal.estimation.mekf import mekf_propagate
 from orbcal.guidance.segments import reference_eval
 from orbcal.sensors.gyro import (
     bias_step,
@@ -42,10 +42,12 @@ from orbcal.sensors.gyro import (
     unit_sample_into,
 )
 from orbcal.sensors.star_tracker import star_fix_valid, star_sample_into
+from orbcal.sim.onboard import live_rate_into, reopen_bias_into, take_fix, torque_model_rate_into
 from orbcal.sim.records import (
     KNOWLEDGE_KALMAN,
     KNOWLEDGE_SENSORS,
     KNOWLEDGE_TRUTH,
+    LS_FIX,
     LS_GYRO,
     LS_HAVE,
     LS_SEG,
@@ -60,17 +62,6 @@ def _matvec(A, v, out):
     """``out = A v`` for ``A`` (n, 3): the sum in the order ``A0 v0 + A1 v1 + A2 v2``."""
     for i in range(A.shape[0]):
         out[i] = A[i, 0] * v[0] + A[i, 1] * v[1] + A[i, 2] * v[2]
-
-
-@jit
-def _matvec_cols(A, v, out):
-    """``out = A v`` for ``A`` (3, n): the sum over the columns in their order (for n = 3
-    the numbers of :func:`_matvec`)."""
-    for i in range(3):
-        s = A[i, 0] * v[0]
-        for j in range(1, A.shape[1]):
-            s += A[i, j] * v[j]
-        out[i] = s
 
 
 @jit
@@ -106,15 +97,18 @@ def simulate_kernel(dt, k_start, k_end, n_steps, st, dyn, gd, ctl, ob, gy, sr, o
     seg_t0, seg_T, seg_q0, seg_axis = gd.t0, gd.T, gd.q0, gd.axis
     seg_angle, seg_rate_max, seg_accel = gd.angle, gd.rate_max, gd.accel
     Kp, Kd = ctl.Kp, ctl.Kd
-    knowledge, f_G2B, f_b_c, f_q_BS, f_I_inv = ob.knowledge, ob.G2B, ob.b_c, ob.q_BS, ob.I_inv
-    f_sigma_v, f_sigma_u, f_R_B, f_gate, f_rate_gain = ob.sigma_v, ob.sigma_u, ob.R_B, ob.gate, ob.rate_gain
+    knowledge, f_G2B, f_M_B, f_b_c, f_q_BS, f_I_inv = ob.knowledge, ob.G2B, ob.M_B, ob.b_c, ob.q_BS, ob.I_inv
+    f_sigma_v, f_sigma_u, f_R_B, f_W_B, f_gate = ob.sigma_v, ob.sigma_u, ob.R_B, ob.W_B, ob.gate
+    f_rate_gain, f_bias_var0, f_latency, f_reset_after = ob.rate_gain, ob.bias_var0, ob.latency, ob.reset_after
     q_est, w_est, w_est_prev, P_f, b_f, f_work = ob.q_IB, ob.omega_B, ob.omega_B_prev, ob.P, ob.b_B, ob.work
+    f_live, f_G2B_live, f_gyro_ok, f_n_rejected = ob.live, ob.G2B_live, ob.gyro_ok, ob.n_rejected
     n_g, increments, g_M0, g_M_amp, g_w_M, g_phase_M = gy.n_g, gy.increments, gy.M0, gy.M_amp, gy.w_M, gy.phase_M
     g_C_SB, g_noise, g_rw_steps, g_gm_phi, g_gm_noise = gy.C_SB, gy.noise, gy.rw_steps, gy.gm_phi, gy.gm_noise
-    g_quant, g_sat, single_axis = gy.quant, gy.sat, gy.single_axis
+    g_quant, g_sat, single_axis, g_fail_row = gy.quant, gy.sat, gy.single_axis, gy.fail_row
     bias, gm, acc_q, m_prev, quant_res, acc_ax = gy.bias, gy.gm, gy.acc_q, gy.m_prev, gy.quant_res, gy.acc_ax
     n_s, star_q_BS_act, star_noise, star_sun_I = sr.n_s, sr.q_BS_act, sr.noise, sr.sun_I
     star_cos_sun_excl, star_cos_earth_excl, star_max_rate = sr.cos_sun_excl, sr.cos_earth_excl, sr.max_rate
+    star_latency = sr.latency
     o_gyro, o_q_IB, o_omega_B, o_bias, o_M = out.gyro, out.q_IB, out.omega_B, out.bias, out.M
     o_q_IR, o_omega_R_B, o_q_IB_est, o_omega_B_est = out.q_IR, out.omega_R_B, out.q_IB_est, out.omega_B_est
     o_torque_B, o_h_wheels = out.torque_B, out.h_wheels
@@ -144,11 +138,13 @@ def simulate_kernel(dt, k_start, k_end, n_steps, st, dyn, gd, ctl, ob, gy, sr, o
     Mt = np.zeros((n_ax, 3))
     m_meas = np.zeros(n_ax)  # the noise-free measured rate of each axis (increments)
     m_B = np.zeros(3)  # the onboard corrected rate in B
+    w_fix = np.zeros(3)  # the rate a delivered fix is propagated with to the present
     g_corr = np.zeros(n_ax)
+    G2B_old = np.zeros((3, n_ax))
     phi = np.zeros(3)
     tmp3 = np.zeros(3)
     tmp3b = np.zeros(3)
-    q_IS = np.zeros(4)
+    q_meas = np.zeros((n_h, 4))  # the heads' measured body attitudes
     q_tmp = np.zeros(4)
     dt_g = n_g * dt
     n_gyro = o_gyro.shape[0]
@@ -156,6 +152,9 @@ def simulate_kernel(dt, k_start, k_end, n_steps, st, dyn, gd, ctl, ob, gy, sr, o
     seg = cnt[LS_SEG]
     ig = cnt[LS_GYRO]
     js = cnt[LS_STAR]
+    jf = cnt[LS_FIX]
+    # the onboard software believes a fix was measured at its tag minus the latency it assumes
+    lag_err = star_latency - f_latency
     have_est = cnt[LS_HAVE] == 1 or knowledge == KNOWLEDGE_TRUTH
     # constant over the call: the orbit plane, the wheel command of the held torque
     cos_raan, sin_raan, cos_inc, sin_inc = math.cos(orb_raan), math.sin(orb_raan), math.cos(orb_inc), math.sin(orb_inc)
@@ -229,15 +228,25 @@ def simulate_kernel(dt, k_start, k_end, n_steps, st, dyn, gd, ctl, ob, gy, sr, o
                         increment_sample_into(acc_q, g_noise[ig], g_quant, quant_res, g_row)
                 else:
                     rate_sample_into(Mt, g_C_SB, w_B, bias, gm, g_noise[ig], g_quant, g_sat, g_row)
+            for i in range(n_ax):
+                if ig >= g_fail_row[i]:
+                    g_row[i] = math.nan  # a failed gyro reads NaN
             for i in range(4):
                 o_q_IB[ig, i] = y[i]
             for i in range(3):
                 o_omega_B[ig, i] = w_B[i]
-            # ---- onboard knowledge: the corrected gyro rate in B, C_BS M⁻¹ (ω* − b) ----
+            # ---- onboard knowledge: the corrected gyro rate in B, C_BS M⁻¹ (ω* − b), of the live channels ----
             if knowledge != KNOWLEDGE_TRUTH:
-                for i in range(n_ax):
-                    g_corr[i] = (g_row[i] / dt_g if increments else g_row[i]) - f_b_c[i]
-                _matvec_cols(f_G2B, g_corr, m_B)
+                changed = live_rate_into(g_row, increments, dt_g, f_b_c, f_M_B, f_G2B, f_live, f_G2B_live,
+                                         f_gyro_ok, G2B_old, g_corr, m_B)
+                if changed and knowledge == KNOWLEDGE_KALMAN and have_est:
+                    # a new combination of channels: the parity part of their biases enters the rate
+                    reopen_bias_into(P_f, f_G2B_live, G2B_old, f_bias_var0)
+                if f_gyro_ok[0] == 0:  # fewer than three gyro axes left: the torque model alone
+                    torque_model_rate_into(I_B, f_I_inv, W, h_w, T_c, w_est, dt_g, m_B, tmp3, tmp3b)
+                    if knowledge == KNOWLEDGE_KALMAN:
+                        for i in range(3):
+                            m_B[i] += b_f[i]
                 # a rate sample holds until the next; an increment covers (t − Δt, t]
                 src = m_B if increments else w_est_prev
                 if knowledge == KNOWLEDGE_SENSORS:
@@ -268,34 +277,27 @@ def simulate_kernel(dt, k_start, k_end, n_steps, st, dyn, gd, ctl, ob, gy, sr, o
                     w_est_prev[i] = m_B[i]
 
         if star_due:
-            # ---- star tracker: q_IS = q_IB ⊗ q_BS_actual ⊗ exp(δξ) (eqs. 2, 4), the reference head ----
-            star_sample_into(q_IB, star_q_BS_act[0], star_noise[js, 0], q_IS)
-            s_row = o_star_q[js, 0]
-            for i in range(4):
-                s_row[i] = q_IS[i]
-            ok = star_fix_valid(q_IS, w_B, star_sun_I, r_I, star_cos_sun_excl[0], star_cos_earth_excl[0],
-                                star_max_rate)
-            o_star_valid[js, 0] = 1 if ok else 0
-            if ok and knowledge != KNOWLEDGE_TRUTH:  # the onboard software uses the reference head
-                qconj_into(f_q_BS, q_tmp)
-                qmul_into(s_row, q_tmp, q_IS)  # the measured q_IB = q_IS ⊗ conj(q_BS nominal)
-                if knowledge == KNOWLEDGE_KALMAN and have_est:
-                    for i in range(3):
-                        tmp3[i] = b_f[i]
-                    accepted, nis = mekf_update(q_est, b_f, P_f, q_IS, f_R_B, f_gate, f_work)
-                    o_filter_nis[js] = nis if accepted else -nis
-                    for i in range(3):
-                        w_est[i] -= b_f[i] - tmp3[i]  # the rate follows the new bias estimate
-                else:  # the star tracker's attitude replaces the propagated one (or starts the filter)
-                    for i in range(4):
-                        q_est[i] = q_IS[i]
-                    have_est = True
-            for hd in range(1, n_h):  # the further heads: samples only
+            # ---- star tracker: q_IS_k = q_IB ⊗ q_BS_k_actual ⊗ exp(δξ) (eqs. 2, 4), every head ----
+            for hd in range(n_h):
                 star_sample_into(q_IB, star_q_BS_act[hd], star_noise[js, hd], o_star_q[js, hd])
                 ok = star_fix_valid(o_star_q[js, hd], w_B, star_sun_I, r_I, star_cos_sun_excl[hd],
                                     star_cos_earth_excl[hd], star_max_rate)
                 o_star_valid[js, hd] = 1 if ok else 0
             js += 1
+
+        if gyro_due and knowledge != KNOWLEDGE_TRUTH:
+            # ---- onboard: every fix delivered by now (measured at t_m, delivered at t_m + latency),
+            # brought to now with the rate the attitude is propagated with ----
+            for i in range(3):
+                w_fix[i] = m_B[i] - b_f[i] if knowledge == KNOWLEDGE_KALMAN else m_B[i]
+            while jf < js:
+                t_m = (jf * n_s) * dt
+                if t_m + star_latency > t + 1e-9:
+                    break
+                have_est = take_fix(knowledge, have_est, o_star_q[jf], o_star_valid[jf], f_q_BS,
+                                    (t - t_m) - lag_err, w_fix, w_est, f_R_B, f_W_B, f_gate, q_est, b_f, P_f, f_work,
+                                    f_reset_after, f_n_rejected, o_filter_nis[jf], q_meas, q_tmp, tmp3, tmp3b)
+                jf += 1
 
         if gyro_due:
             # ---- control: quaternion-feedback PD with feed-forward ----
@@ -329,4 +331,5 @@ def simulate_kernel(dt, k_start, k_end, n_steps, st, dyn, gd, ctl, ob, gy, sr, o
     cnt[LS_GYRO] = ig
     cnt[LS_STAR] = js
     cnt[LS_HAVE] = 1 if have_est else 0
+    cnt[LS_FIX] = jf
     return ig, js

@@ -19,14 +19,17 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = ["Dynamics", "Guidance", "Control", "Onboard", "GyroModel", "StarModel", "Outputs", "LoopState",
-           "KNOWLEDGE_TRUTH", "KNOWLEDGE_SENSORS", "KNOWLEDGE_KALMAN", "LS_SEG", "LS_GYRO", "LS_STAR", "LS_HAVE"]
+           "KNOWLEDGE_TRUTH", "KNOWLEDGE_SENSORS", "KNOWLEDGE_KALMAN", "LS_SEG", "LS_GYRO", "LS_STAR", "LS_HAVE",
+           "LS_FIX", "NEVER"]
 
 KNOWLEDGE_TRUTH = 0  # the controller knows the true attitude and rate
 KNOWLEDGE_SENSORS = 1  # star tracker, propagated with the (corrected) gyro between samples
 KNOWLEDGE_KALMAN = 2  # the onboard MEKF (attitude + residual bias) on the corrected gyro
 
 # LoopState.counters
-LS_SEG, LS_GYRO, LS_STAR, LS_HAVE = 0, 1, 2, 3
+LS_SEG, LS_GYRO, LS_STAR, LS_HAVE, LS_FIX = 0, 1, 2, 3, 4
+
+NEVER = 2**62  # GyroModel.fail_row of a channel that never fails
 
 
 class Dynamics(NamedTuple):
@@ -111,44 +114,74 @@ class Control(NamedTuple):
 class Onboard(NamedTuple):
     """What the onboard software knows (``knowledge``) and its estimator (:mod:`orbcal.estimation.mekf`).
 
+    The onboard software sees the gyro rows as they are written (a failed channel reads NaN)
+    and combines the live channels by least squares; it fuses every tracker head with a
+    valid fix, each through its mounting ``q_BS``, at the first gyro sample after the fix is
+    delivered, i.e. the tracker's true latency after its measurement instant; the fix is
+    propagated from the instant the software believes (its tag minus ``latency``) to then.
+
     ============== =========== ========== ==============================================
     field          shape       unit       meaning
     ============== =========== ========== ==============================================
     knowledge      ()          int        ``KNOWLEDGE_TRUTH``, ``_SENSORS`` or ``_KALMAN``
-    G2B            (3, n_ax)   1          corrected gyro to B: ``C_BS M⁻¹`` (its correction)
+    G2B            (3, n_ax)   1          corrected gyro to B: ``C_BS M⁻¹`` (``M⁺``: N gyros)
+    M_B            (n_ax, 3)   1          the correction's gyro rows in B, ``M C_SB``
     b_c            (n_ax,)     rad/s      bias the onboard software removes, in G
-    q_BS           (4,)        1          nominal star-tracker mounting ``q_BS``
+    q_BS           (n_h, 4)    1          the mounting ``q_BS_k`` it uses for each head
     I_inv          (3, 3)      1/(kg m²)  inverse inertia of the rate filter's torque model
     sigma_v        ()          rad/√s     filter: gyro white noise (ARW)
     sigma_u        ()          rad/s^1.5  filter: bias random walk (RRW)
-    R_B            (3, 3)      rad²       filter: star-tracker attitude covariance in B
+    R_B            (n_h, 3, 3) rad²       filter: each head's attitude covariance in B
+    W_B            (n_h, 3, 3) 1/rad²     fusion weights of the heads (``R_B⁻¹``; ``I``
+                                          for all when a σ is 0)
     gate           ()          1          filter: χ²(3) innovation gate (0: none)
     rate_gain      ()          1          rate filter: weight of the gyro (1: gyro only)
+    bias_var0      ()          rad²/s²    filter: prior variance of each channel's residual
+                                          bias (opens ``P`` when the live channels change)
+    latency        ()          s          the tracker latency the software assumes
+    reset_after    ()          int        filter: re-acquire after this many star instants
+                                          in a row all gated out (0: never)
     q_IB           (4,)        1          *state*: estimated attitude ``q̂_IB``
     omega_B        (3,)        rad/s      *state*: estimated rate ``ω̂_B``
     omega_B_prev   (3,)        rad/s      *state*: the previous corrected gyro rate in B
     P              (6, 6)      rad², ...  *state*: filter covariance (attitude, bias)
     b_B            (3,)        rad/s      *state*: filter's residual bias, in B
     work           (5, 6, 6)   -          scratch of the filter (``WORK_SHAPE``)
+    live           (n_ax,)     int64      *state*: 1 for a channel in ``G2B_live``
+    G2B_live       (3, n_ax)   1          *state*: least squares of the live channels
+                                          (``G2B`` while all are live; zeros: no rate)
+    gyro_ok        (1,)        int64      *state*: 1 while the live channels give the
+                                          3-axis rate (0: the torque model alone)
+    n_rejected     (1,)        int64      *state*: star instants in a row whose every fix
+                                          was gated out (re-acquisition at ``RESET_AFTER``)
     ============== =========== ========== ==============================================
     """
 
     knowledge: int
     G2B: np.ndarray
+    M_B: np.ndarray
     b_c: np.ndarray
     q_BS: np.ndarray
     I_inv: np.ndarray
     sigma_v: float
     sigma_u: float
     R_B: np.ndarray
+    W_B: np.ndarray
     gate: float
     rate_gain: float
+    bias_var0: float
+    latency: float
+    reset_after: int
     q_IB: np.ndarray
     omega_B: np.ndarray
     omega_B_prev: np.ndarray
     P: np.ndarray
     b_B: np.ndarray
     work: np.ndarray
+    live: np.ndarray
+    G2B_live: np.ndarray
+    gyro_ok: np.ndarray
+    n_rejected: np.ndarray
 
 
 class GyroModel(NamedTuple):
@@ -174,6 +207,7 @@ class GyroModel(NamedTuple):
     quant        ()             rad/s|rad  quantum (0: none)
     sat          ()             rad/s      rate saturation (0: none; rate output only)
     single_axis  ()             bool       N single-axis gyros: increments per axis
+    fail_row     (n_ax,)        int64      first row a channel reads NaN (``NEVER``)
     bias         (n_ax,)        rad/s      *state*: turn-on bias plus its random walk
     gm           (n_ax,)        rad/s      *state*: Gauss-Markov bias instability
     acc_q        (4,)           1          *state*: rotation accumulated over the interval
@@ -201,6 +235,7 @@ class GyroModel(NamedTuple):
     quant: float
     sat: float
     single_axis: bool
+    fail_row: np.ndarray
     bias: np.ndarray
     gm: np.ndarray
     acc_q: np.ndarray
@@ -223,6 +258,8 @@ class StarModel(NamedTuple):
     cos_sun_excl   (n_h,)            1      cosine of the Sun exclusion angle (> 1: none)
     cos_earth_excl (n_h,)            1      cosine of the Earth limb + margin (> 1: none)
     max_rate       ()                rad/s  body rate beyond which there is no fix
+    latency        ()                s      a fix is delivered (and tagged) this long after
+                                            its measurement instant
     ============== ================= ====== ===================================================
     """
 
@@ -233,6 +270,7 @@ class StarModel(NamedTuple):
     cos_sun_excl: np.ndarray
     cos_earth_excl: np.ndarray
     max_rate: float
+    latency: float
 
 
 class Outputs(NamedTuple):
@@ -255,7 +293,8 @@ class Outputs(NamedTuple):
     h_wheels    (n_gyro, n_w)    N m s      wheel momenta
     star_q      (n_star, n_h, 4) 1          measured ``q_IS`` of each head
     star_valid  (n_star, n_h)    1          int8; 1: a fix, 0: an outage
-    filter_nis  (n_star,)        1          onboard filter's NIS (negative: gated out)
+    filter_nis  (n_star, n_h)    1          onboard filter's NIS per head (negative: gated
+                                            out; 0: not processed)
     =========== ================ ========== =================================================
     """
 
@@ -283,7 +322,7 @@ class Outputs(NamedTuple):
             omega_R_B=np.zeros((n_gyro, 3)), q_IB_est=np.zeros((n_gyro, 4)), omega_B_est=np.zeros((n_gyro, 3)),
             torque_B=np.zeros((n_gyro, 3)), h_wheels=np.zeros((n_gyro, n_wheels)),
             star_q=np.zeros((n_star, n_heads, 4)), star_valid=np.zeros((n_star, n_heads), dtype=np.int8),
-            filter_nis=np.zeros(n_star),
+            filter_nis=np.zeros((n_star, n_heads)),
         )
 
 
@@ -297,8 +336,9 @@ class LoopState(NamedTuple):
                             √kg m, √kg m/s)
     T_ext    (3,)   N m     external (gravity-gradient) torque, held between gyro samples
     T_c      (3,)   N m     commanded torque, held between gyro samples
-    counters (4,)   int64   ``LS_SEG`` guidance segment, ``LS_GYRO`` / ``LS_STAR`` next
-                            output row, ``LS_HAVE`` 1 when an estimate exists
+    counters (5,)   int64   ``LS_SEG`` guidance segment, ``LS_GYRO`` / ``LS_STAR`` next
+                            output row, ``LS_HAVE`` 1 when an estimate exists,
+                            ``LS_FIX`` the next star row the onboard software takes
     ======== ====== ======= ==========================================================
     """
 

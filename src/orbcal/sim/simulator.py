@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from orbcal.attitude.quaternion import dcm_from_quat, sign_continuous
+from orbcal.attitude.quaternion import dcm_from_quat, qmul, quat_exp, sign_continuous
 from orbcal.errors import ScenarioError
 from orbcal.estimation.mekf import WORK_SHAPE
 from orbcal.guidance.segments import SegmentTable, build_segments
@@ -19,6 +19,7 @@ from orbcal.sim.records import (
     KNOWLEDGE_KALMAN,
     KNOWLEDGE_SENSORS,
     KNOWLEDGE_TRUTH,
+    NEVER,
     Control,
     Dynamics,
     Guidance,
@@ -30,7 +31,7 @@ from orbcal.sim.records import (
 )
 from orbcal.telemetry.dataset import Dataset, GyroStream, SensorSpec, StarStream, Truth
 
-__all__ = ["SimResult", "simulate", "OnboardCorrection", "kernel_records"]
+__all__ = ["SimResult", "simulate", "OnboardCorrection", "kernel_records", "fail_rows"]
 
 CHUNK_STEPS = 200_000
 BYTES_PER_GYRO_SAMPLE = 600  # outputs and pre-drawn noise, all arrays (measured ~450 B with 4 wheels)
@@ -44,7 +45,16 @@ class OnboardCorrection:
 
     The default (``M = C_GS`` nominal, ``b = 0``) is the raw, uncalibrated gyro. The filter's
     noise defaults to the scenario's sensor specs; ``bias_sigma0`` (rad/s) is its prior on the
-    residual bias, ``gate`` its χ²(3) innovation gate (0: none).
+    residual bias (and the σ its covariance is opened by when the live gyro channels change),
+    ``gate`` its χ²(3) innovation gate (0: none). ``latency_s`` is the star-tracker latency the
+    onboard software assumes (default: the one the scenario states, ``star_tracker.latency_stated_s``,
+    i.e. the true one unless the scenario says otherwise). ``q_BS_heads`` (n_h, 4) are the head
+    mountings it uses (default: the nominal ones; :meth:`heads_aligned` for calibrated ones).
+    ``reset_after``: the filter re-acquires the attitude from the star tracker after this many
+    star instants in a row whose every fix it gated out (0: never); the default (None) is
+    :data:`orbcal.estimation.onboard.RESET_AFTER` for a unit of single-axis gyros or several
+    heads, and 0 for a triad with one head, whose numbers stay those it had before the
+    re-acquisition existed.
     """
 
     M: np.ndarray
@@ -55,12 +65,47 @@ class OnboardCorrection:
     attitude_sigma0: float = 1e-3
     gate: float = 16.27  # χ²(3) at 0.999
     rate_gain: float = 0.01  # rate filter: weight of the gyro against the torque model (1: gyro only)
+    latency_s: float | None = None  # s; None: the scenario's stated tracker latency
+    q_BS_heads: np.ndarray | None = None  # (n_h, 4); None: the nominal mountings
+    reset_after: int | None = None  # None: RESET_AFTER for a unit or several heads, 0 for a triad with one head
 
     @classmethod
     def raw(cls, params: SimParams):
         if params.single_axis:
             return cls(params.nominal_M, np.zeros(params.n_ax))
         return cls(params.C_GS, np.zeros(3))
+
+    @staticmethod
+    def heads_aligned(params: SimParams, relative_alignment_error) -> np.ndarray:
+        """The head mountings (n_h, 4) with each further head's relative alignment applied,
+        ``q_BS_k = q_BS_k,nominal ⊗ exp(e_k)`` (the contract's ``e_k = log(conj(q_SSk,nominal) ⊗
+        q_SSk)``, rad); ``relative_alignment_error`` maps a head id (int or str) to ``e_k``; the
+        reference head and a head without an entry keep their nominal mounting."""
+        e = {int(k): np.asarray(v, float) for k, v in relative_alignment_error.items()}
+        return np.array([qmul(q, quat_exp(e[h])) if h in e and k > 0 else q
+                         for k, (h, q) in enumerate(zip(params.head_ids, params.q_BS_heads, strict=True))])
+
+    @classmethod
+    def perfect(cls, params: SimParams, **kw):
+        """The onboard software of a perfectly calibrated satellite: the true mean ``M`` and the
+        initial bias (``M0``, ``b0``), the heads' true relative alignments, the true latency."""
+        from orbcal.calibration.heads import relative_alignment_error
+
+        q0, q0_act = params.q_BS_heads[0], params.q_BS_heads_actual[0]
+        e = {h: relative_alignment_error(q0, params.q_BS_heads[k], q0_act, params.q_BS_heads_actual[k])
+             for k, h in enumerate(params.head_ids)}
+        return cls(M=params.M0, b=params.b0, latency_s=params.latency_s,
+                   q_BS_heads=cls.heads_aligned(params, e), **kw)
+
+    @classmethod
+    def from_calibration(cls, params: SimParams, calibration, **kw):
+        """The onboard software with a calibration applied: its ``M`` and ``b``, the heads'
+        relative alignments and the latency when it estimated them."""
+        heads = {h: v["relative_alignment_error"] for h, v in (calibration.star_heads or {}).items()
+                 if "relative_alignment_error" in v}
+        return cls(M=np.asarray(calibration.M, float), b=np.asarray(calibration.bias_G, float),
+                   latency_s=calibration.star_latency_s,
+                   q_BS_heads=cls.heads_aligned(params, heads) if heads else None, **kw)
 
 
 @dataclass
@@ -259,21 +304,52 @@ def simulate(params: SimParams, *, seed: int | None = None, duration: float | No
     ob = parts[3]
     t_gyro = np.arange(n_gyro) * (p.n_g * dt)
     t_star = np.arange(n_star) * (p.n_s * dt)
-    gyro = out.gyro
-    if p.failure_time is not None and np.isfinite(p.failure_time).any():
-        gyro[t_gyro[:, None] > p.failure_time[None, :]] = np.nan  # a failed gyro reads NaN
+    gyro = out.gyro  # a failed gyro's channel reads NaN (written so by the kernel: the onboard loop sees it)
     return SimResult(
         params=p, seed=seed, segments=segs, t_gyro=t_gyro, gyro=gyro, t_star=t_star,
         q_IS=out.star_q[:, 0], star_valid=out.star_valid[:, 0], q_IB=out.q_IB, omega_B=out.omega_B,
         bias_G=out.bias, M_hist=out.M, q_IR=out.q_IR, omega_R_B=out.omega_R_B,
         q_IB_est=out.q_IB_est, omega_B_est=out.omega_B_est, torque_B=out.torque_B, h_wheels=out.h_wheels,
-        extra={"filter_nis": out.filter_nis, "filter_P": ob.P, "filter_b": ob.b_B} if mode == KNOWLEDGE_KALMAN else {},
+        extra={"filter_nis": out.filter_nis[:, 0], "filter_nis_heads": out.filter_nis, "filter_P": ob.P,
+               "filter_b": ob.b_B} if mode == KNOWLEDGE_KALMAN else {},
         q_IS_heads=out.star_q, star_valid_heads=out.star_valid,
     )
 
 
 def _f64(a):
     return np.ascontiguousarray(a, dtype=float)
+
+
+def fail_rows(params: SimParams, n_gyro: int) -> np.ndarray:
+    """The first gyro row (n_ax,) int64 at which each channel reads NaN: the first sample
+    after its ``failure_time_s`` (``NEVER`` for a channel that does not fail)."""
+    rows = np.full(params.n_ax, NEVER, dtype=np.int64)
+    if params.failure_time is not None:
+        t_gyro = np.arange(n_gyro) * (params.n_g * params.dt)
+        for i, t in enumerate(params.failure_time):
+            if np.isfinite(t):
+                rows[i] = np.searchsorted(t_gyro, t, side="right")
+    return rows
+
+
+def _reset_after(params: SimParams) -> int:
+    """The default re-acquisition count (:class:`OnboardCorrection`)."""
+    from orbcal.estimation.onboard import RESET_AFTER
+
+    return RESET_AFTER if params.single_axis or len(params.head_ids) > 1 else 0
+
+
+def _heads_covariance(params: SimParams, q_BS_heads):
+    """Each head's attitude covariance in B, ``C_BS_k diag(σ_k²) C_S_kB`` (n_h, 3, 3) rad², and
+    its fusion weight ``R_B⁻¹`` (the identity for every head when a head's σ is 0)."""
+    R_B = np.array([dcm_from_quat(q) @ np.diag(sig**2) @ dcm_from_quat(q).T
+                    for q, sig in zip(q_BS_heads, params.star_sigma_heads, strict=True)])
+    if np.all(params.star_sigma_heads > 0):
+        W_B = np.linalg.inv(R_B)
+        W_B = 0.5 * (W_B + W_B.transpose(0, 2, 1))
+    else:
+        W_B = np.broadcast_to(np.eye(3), R_B.shape)
+    return R_B, W_B
 
 
 def kernel_records(params: SimParams, segs: SegmentTable, corr: OnboardCorrection, knowledge: int, noise):
@@ -290,7 +366,7 @@ def kernel_records(params: SimParams, segs: SegmentTable, corr: OnboardCorrectio
     y[0:4] = p.q_IB0
     y[4:7] = p.omega_B0
     y[7:7 + nw] = p.h0
-    st = LoopState(y=y, T_ext=np.zeros(3), T_c=np.zeros(3), counters=np.zeros(4, dtype=np.int64))
+    st = LoopState(y=y, T_ext=np.zeros(3), T_c=np.zeros(3), counters=np.zeros(5, dtype=np.int64))
     dyn = Dynamics(I_B=_f64(p.I_B), Ainv=_f64(p.Ainv), W=_f64(p.W), Wpinv=_f64(p.Wpinv), delta=_f64(p.delta),
                    K_modes=_f64(p.K_modes), C_modes=_f64(p.C_modes), tau_max=float(p.tau_max),
                    h_max=float(p.h_max), gg_on=bool(p.gg_on), u0=float(p.u0), n_orb=float(p.n_orb),
@@ -300,28 +376,39 @@ def kernel_records(params: SimParams, segs: SegmentTable, corr: OnboardCorrectio
     ctl = Control(Kp=_f64(p.Kp), Kd=_f64(p.Kd))
     C_BS = dcm_from_quat(p.q_BS)
     # the filter's white noise in B after the correction: M⁻¹ scales it by about 1 (N gyros:
-    # the least-squares M⁺, which the onboard software applies to every channel)
+    # the least-squares M⁺ of the live channels, :mod:`orbcal.sim.onboard`)
     M_corr = np.asarray(corr.M, float)
     M_inv = np.linalg.inv(M_corr) if M_corr.shape == (3, 3) and not p.single_axis else np.linalg.pinv(M_corr)
+    G2B = _f64(C_BS @ M_inv)
+    q_BS_heads = p.q_BS_heads if corr.q_BS_heads is None else np.asarray(corr.q_BS_heads, float)
+    if q_BS_heads.shape != p.q_BS_heads.shape:
+        raise ScenarioError(f"OnboardCorrection.q_BS_heads: expected shape {p.q_BS_heads.shape}, "
+                            f"got {q_BS_heads.shape}")
+    R_B, W_B = _heads_covariance(p, q_BS_heads)
     ob = Onboard(
-        knowledge=int(knowledge), G2B=_f64(C_BS @ M_inv), b_c=_f64(corr.b),
-        q_BS=_f64(p.q_BS), I_inv=_f64(np.linalg.inv(p.I_B)),
+        knowledge=int(knowledge), G2B=G2B, M_B=_f64(M_corr @ C_BS.T), b_c=_f64(corr.b),
+        q_BS=_f64(q_BS_heads), I_inv=_f64(np.linalg.inv(p.I_B)),
         sigma_v=float(np.mean(p.arw) if corr.sigma_v is None else corr.sigma_v),
         sigma_u=float(np.mean(p.equivalent_rrw) if corr.sigma_u is None else corr.sigma_u),
-        R_B=_f64(C_BS @ np.diag(p.star_sigma**2) @ C_BS.T), gate=float(corr.gate), rate_gain=float(corr.rate_gain),
+        R_B=_f64(R_B), W_B=_f64(W_B), gate=float(corr.gate), rate_gain=float(corr.rate_gain),
+        bias_var0=float(corr.bias_sigma0**2),
+        latency=float(p.latency_stated_s if corr.latency_s is None else corr.latency_s),
+        reset_after=int(_reset_after(p) if corr.reset_after is None else corr.reset_after),
         q_IB=_f64(p.q_IB0).copy(), omega_B=np.zeros(3), omega_B_prev=np.zeros(3),
         P=np.diag([corr.attitude_sigma0**2] * 3 + [corr.bias_sigma0**2] * 3), b_B=np.zeros(3),
-        work=np.zeros(WORK_SHAPE),
+        work=np.zeros(WORK_SHAPE), live=np.ones(p.n_ax, dtype=np.int64), G2B_live=G2B.copy(),
+        gyro_ok=np.ones(1, dtype=np.int64), n_rejected=np.zeros(1, dtype=np.int64),
     )
     gy = GyroModel(
         n_g=int(p.n_g), increments=bool(p.increments), M0=_f64(p.M0), M_amp=_f64(p.M_amp), w_M=float(p.w_M),
         phase_M=float(p.phase_M), C_SB=_f64(dcm_from_quat(p.q_BS_actual).T), noise=_f64(gyro_noise),
         rw_steps=_f64(rw_steps), gm_phi=float(gm_phi), gm_noise=_f64(gm_noise), quant=float(p.quant),
-        sat=float(p.sat), single_axis=bool(p.single_axis), bias=_f64(p.b0).copy(), gm=_f64(gm0).copy(),
+        sat=float(p.sat), single_axis=bool(p.single_axis), fail_row=fail_rows(p, n_gyro), bias=_f64(p.b0).copy(),
+        gm=_f64(gm0).copy(),
         acc_q=np.array([1.0, 0.0, 0.0, 0.0]), m_prev=np.zeros(p.n_ax), quant_res=np.zeros(p.n_ax),
         acc_ax=np.zeros(p.n_ax),
     )
     sr = StarModel(n_s=int(p.n_s), q_BS_act=_f64(p.q_BS_heads_actual), noise=_f64(star_noise), sun_I=_f64(p.sun_I),
                    cos_sun_excl=_f64(p.cos_sun_heads), cos_earth_excl=_f64(p.cos_earth_heads),
-                   max_rate=float(p.max_rate))
+                   max_rate=float(p.max_rate), latency=float(p.latency_s))
     return st, (dyn, gd, ctl, ob, gy, sr), Outputs.zeros(n_gyro, n_star, nw, p.n_ax, len(p.head_ids))
