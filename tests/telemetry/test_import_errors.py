@@ -126,6 +126,8 @@ CASES = [
     ("binary bytes", BASE, [], {"gyro.csv": b"\x00\x01\x02PK\x03\x04" * 20}, ["key gyro.files", "gyro.csv", "binary"]),
     ("bytes that are not UTF-8", BASE, [], {"gyro.csv": GYRO.encode() + b"1.0,\xff\xfe,0,0,0\n"},
      ["key gyro.files", "gyro.csv line 12", "UTF-8"]),
+    ("a short row that is not UTF-8 (pyarrow's row callback cannot decode it)", BASE, [],
+     {"gyro.csv": GYRO.encode() + b"\xff.0,1\n"}, ["key gyro.files", "gyro.csv line 12", "UTF-8"]),
     ("csv declared parquet", BASE, [('files = ["gyro.csv"]', 'files = ["gyro.csv"]\nformat = "parquet"')], {},
      ["key gyro.files", "gyro.csv", "not a Parquet file"]),
     ("a within-file repeat", BASE, [], {"gyro.csv": _line(GYRO, 4, "0.1,1e-3,2e-3,3e-3,0")},

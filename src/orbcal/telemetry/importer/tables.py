@@ -13,6 +13,8 @@ anything). Text columns come back as pyarrow string arrays.
 """
 
 import re
+import sys
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -169,6 +171,26 @@ def _classify(arr: pa.Array) -> tuple[np.ndarray, np.ndarray]:
     return out, text
 
 
+@contextmanager
+def _unraisable_kept(caught: list):
+    """pyarrow reports an exception raised inside its invalid-row callback (a row that is no
+    UTF-8 text cannot become the row's text) through ``sys.unraisablehook``, which prints a
+    traceback: keep it in ``caught`` instead (the caller refuses the file in one line)."""
+    old = sys.unraisablehook
+    sys.unraisablehook = lambda u: caught.append(u.exc_value)
+    try:
+        yield
+    finally:
+        sys.unraisablehook = old
+
+
+def _not_utf8(data: bytes, path: Path, fkey: str, cut: int):
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError as u:
+        _fail(fkey, path, "bytes that are not UTF-8 text", f"line {_line_of_offset(data, u.start) + cut}")
+
+
 def _read_csv(path: Path, sec, numbers: dict, texts: dict, key: str) -> SourceTable:
     fkey = f"{key}.files"
     try:
@@ -199,25 +221,27 @@ def _read_csv(path: Path, sec, numbers: dict, texts: dict, key: str) -> SourceTa
     as_text = {c: pa.string() for c in wanted}
     fast = {**as_text, **{c: pa.float64() for c in numbers}}
     table = None
+    caught = []
     try:
-        try:
-            table = pa_csv.read_csv(pa.py_buffer(data), read_options=read, parse_options=parse,
-                                    convert_options=convert(fast))
-        except pa.ArrowInvalid as err:
-            if "conversion error" not in str(err) or "UTF8" in str(err):
-                raise
-            bad_rows.clear()
-            table = pa_csv.read_csv(pa.py_buffer(data), read_options=read, parse_options=parse,
-                                    convert_options=convert(as_text))
+        with _unraisable_kept(caught):
+            try:
+                table = pa_csv.read_csv(pa.py_buffer(data), read_options=read, parse_options=parse,
+                                        convert_options=convert(fast))
+            except pa.ArrowInvalid as err:
+                if "conversion error" not in str(err) or "UTF8" in str(err):
+                    raise
+                bad_rows.clear()
+                table = pa_csv.read_csv(pa.py_buffer(data), read_options=read, parse_options=parse,
+                                        convert_options=convert(as_text))
     except (pa.ArrowException, UnicodeDecodeError) as err:
         msg = str(err).splitlines()[0] if str(err) else type(err).__name__
-        try:
-            data.decode("utf-8")
-        except UnicodeDecodeError as u:
-            _fail(fkey, path, "bytes that are not UTF-8 text", f"line {_line_of_offset(data, u.start) + cut}")
+        _not_utf8(data, path, fkey, cut)
         if "Empty CSV file" in msg:
             _fail(fkey, path, "no data rows")
         _fail(fkey, path, f"cannot read as {sec.format}: {msg}")
+    if caught:  # a row the callback could not see: no UTF-8 text
+        _not_utf8(data, path, fkey, cut)
+        _fail(fkey, path, f"cannot read as {sec.format}: {caught[0]}")
     header = sec.names is None
     lines = _data_lines(data, cut, header)
     if bad_rows:
