@@ -204,7 +204,7 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, thr2, w_ch, arw2, s
     Att, Aq, Atp = np.eye(3), np.zeros((3, 3)), np.zeros((3, 4 * N))
     Cm, Aw, T3, Tp, A3 = np.zeros((3, 3)), np.zeros((3, N)), np.zeros((3, 3)), np.zeros((3, 4 * N)), np.zeros((3, 3))
     W, V, rows = np.zeros((3 + 2 * N, n)), np.zeros((3 + 2 * N, 3 + 2 * N)), np.zeros(3 + 2 * N, np.int64)
-    U3, Kg, KS, dx, x, L = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros(n)
+    U3, Kg, dx, x, L = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros(n)
     idx, hv = np.zeros(5 * N, np.int64), np.zeros(5 * N)
     Mw, pq, co = np.zeros((N, 3)), np.zeros((3, 4, 4)), np.zeros(6)
     qz, qw, qp = np.zeros((QUEUE, D)), np.zeros((QUEUE, 3)), np.zeros(QUEUE, np.int64)
@@ -349,7 +349,7 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, thr2, w_ch, arw2, s
                     a3 += Gs[p, r, c] * (yD[i, c] - bgc)
                 oW[r], oD[r] = a2, a3
             jacobian_rate(I3, z3, oW, oD, thr2[p], 0.0, rel2, pq, wt, tmp)
-        nis = update_star(P, n, nu, Rk, Ck, ia, wt, i_tau, gate, U3, Kg, KS, dx)
+        nis = update_star(P, n, nu, Rk, Ck, ia, wt, i_tau, gate, U3, Kg, dx)
         if nis < 0.0:
             status[j] = REJECTED
             nis_out[j] = -nis

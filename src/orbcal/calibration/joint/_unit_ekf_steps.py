@@ -144,23 +144,24 @@ def substep(w0, w1, wj, h, G, GQ, N, Att, Atp, Aq, phi, C, A, T3, Tp):
 
 
 @jit
-def _phi_row(a, v, N, Att, Atp, dT, i_s, i_g, e, ell, cg):
-    """Row ``a`` of the transition's changed rows (0-2 δθ, then δs (N), then δg (N)) applied to ``v``."""
+def _phi_row(a, X, j, N, Att, Atp, dT, i_s, i_g, e, ell, cg):
+    """Row ``a`` of the transition's changed rows (0-2 δθ, then δs (N), then δg (N)) applied to the
+    vector ``X[j]`` (read in place: no array views in the inner loop)."""
     if a < 3:
-        acc = Att[a, 0] * v[0] + Att[a, 1] * v[1] + Att[a, 2] * v[2]
+        acc = Att[a, 0] * X[j, 0] + Att[a, 1] * X[j, 1] + Att[a, 2] * X[j, 2]
         for m in range(4 * N):
-            acc += Atp[a, m] * v[3 + m]
+            acc += Atp[a, m] * X[j, 3 + m]
         if i_g > 0:
             for m in range(N):
-                acc += cg * Atp[a, m] * v[i_g + m]
+                acc += cg * Atp[a, m] * X[j, i_g + m]
         return acc
     k = a - 3
     if k < N and i_s > 0:
-        acc = v[i_s + k] + dT * v[3 + k]
+        acc = X[j, i_s + k] + dT * X[j, 3 + k]
         if i_g > 0:
-            acc += ell * v[i_g + k]
+            acc += ell * X[j, i_g + k]
         return acc
-    return e * v[i_g + k - N]
+    return e * X[j, i_g + k - N]
 
 
 @jit
@@ -206,10 +207,10 @@ def predict(P, n, N, Att, Atp, Aq, dT, G, rrw2, i_s, i_g, co, W, V, rows):
     e, ell, cg = (co[0], co[1], co[2]) if i_g > 0 else (1.0, 0.0, 0.0)
     for c in range(n):  # P symmetric: its row c is its column c
         for a in range(nr):
-            W[a, c] = _phi_row(a, P[c], N, Att, Atp, dT, i_s, i_g, e, ell, cg)
+            W[a, c] = _phi_row(a, P, c, N, Att, Atp, dT, i_s, i_g, e, ell, cg)
     for a in range(nr):
         for b in range(nr):
-            V[a, b] = _phi_row(b, W[a], N, Att, Atp, dT, i_s, i_g, e, ell, cg)
+            V[a, b] = _phi_row(b, W, a, N, Att, Atp, dT, i_s, i_g, e, ell, cg)
     first_changed = i_s if i_s > 0 else n
     for a in range(nr):
         ra = rows[a]
@@ -252,8 +253,8 @@ def rate_forms_into(P, G, N, pq):
 
 
 @jit
-def update_star(P, n, nu, Rk, Ck, ia, wt, it, gate, U, K, KS, dx):
-    """Kalman update (Joseph form) with ``H = [I, C_k at ia (< 0: none), −ω at it (< 0: none)]`` and
+def update_star(P, n, nu, Rk, Ck, ia, wt, it, gate, U, K, dx):
+    """Kalman update with ``H = [I, C_k at ia (< 0: none), −ω at it (< 0: none)]`` and
     the full 3x3 ``Rk``; ``dx = K ν``. Returns the NIS, or −NIS when ``nu`` fails the gate (nothing
     changed then)."""
     for r in range(n):  # U = P Hᵀ
@@ -287,14 +288,11 @@ def update_star(P, n, nu, Rk, Ck, ia, wt, it, gate, U, K, KS, dx):
         K[r, 1] = U[r, 0] * i01 + U[r, 1] * i11 + U[r, 2] * i12
         K[r, 2] = U[r, 0] * i02 + U[r, 1] * i12 + U[r, 2] * i22
         dx[r] = K[r, 0] * nu[0] + K[r, 1] * nu[1] + K[r, 2] * nu[2]
-        for a in range(3):
-            KS[r, a] = K[r, 0] * S[0, a] + K[r, 1] * S[1, a] + K[r, 2] * S[2, a]
-    # Joseph: P⁺ = (I − KH) P (I − KH)ᵀ + K R Kᵀ = P − K Uᵀ − U Kᵀ + K S Kᵀ
+    # P⁺ = P − K Uᵀ (= P − P Hᵀ S⁻¹ H P, the optimal gain's Joseph form), kept symmetric
     for r in range(n):
+        k0, k1, k2 = K[r, 0], K[r, 1], K[r, 2]
         for c in range(r, n):
-            v = P[r, c]
-            for a in range(3):
-                v += -K[r, a] * U[c, a] - U[r, a] * K[c, a] + KS[r, a] * K[c, a]
+            v = P[r, c] - (k0 * U[c, 0] + k1 * U[c, 1] + k2 * U[c, 2])
             P[r, c] = v
             P[c, r] = v
     return nis
