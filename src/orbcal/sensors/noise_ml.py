@@ -39,7 +39,7 @@ from orbcal.errors import DatasetError
 from orbcal.sensors.noise_id import TermFit
 from orbcal.sensors.noise_whittle import expected_periodogram, periodogram, whittle_kernel
 
-__all__ = ["MIN_ML_SEGMENT", "LR_MIN", "GaussMarkovML", "fit_gauss_markov_ml", "rate_segments"]
+__all__ = ["MIN_ML_SEGMENT", "LR_MIN", "TAU_C_MIN_SAMPLES", "GaussMarkovML", "fit_gauss_markov_ml", "rate_segments"]
 
 MIN_ML_SEGMENT = 64  # samples: a shorter gap-free segment is left out of the likelihood
 _DLOG_TAU = 1e-3  # relative step of the numerical ∂/∂ln τ_c
@@ -48,6 +48,9 @@ _EDGE = 0.05  # ln τ_c within this of a search bound: at the edge
 # (60 seeded 6 h records × 3 axes) its 98th percentile is 7.3, its maximum 8.5; τ_c is
 # searched, so the χ²₁ quantiles do not apply
 LR_MIN = 9.0
+# τ_c is searched from this many sample intervals: a shorter correlation is high-frequency
+# colour (a coarse quantiser's remainder, a filter), not a bias, and it trades with the ARW
+TAU_C_MIN_SAMPLES = 10
 
 
 @dataclass(frozen=True)
@@ -61,7 +64,7 @@ class GaussMarkovML:
     tau_c, tau_c_sigma : float, float or None
         The correlation time (s) and its 1σ (None when unresolved).
     tau_c_bounds : (float, float)
-        The τ_c range searched (s): from 2Δ to a fifth of the longest segment.
+        The τ_c range searched (s): from ``TAU_C_MIN_SAMPLES`` Δ to a fifth of the longest segment.
     arw, white_phase : list of TermFit
         N (rad/√s) and Q (rad) of each axis.
     neg_loglik : float
@@ -214,7 +217,7 @@ def fit_gauss_markov_ml(segments, dt, *, axes=(0, 1, 2), fit_phase=True, n_grid=
     axes = tuple(axes)
     prob = _Problem(segs, dt, axes, fit_phase)
     L_max = max(prob.lengths)
-    bounds = (2.0 * dt, L_max * dt / 5.0)
+    bounds = (TAU_C_MIN_SAMPLES * dt, L_max * dt / 5.0)
     if bounds[1] <= bounds[0] * 1.5:
         raise DatasetError(f"Gauss-Markov likelihood: the longest segment ({L_max} samples) is too short")
 
@@ -257,8 +260,8 @@ def fit_gauss_markov_ml(segments, dt, *, axes=(0, 1, 2), fit_phase=True, n_grid=
     else:
         upper = _upper_bound(prob, lt, prof, nll, cache)
         if at_edge:
-            why = (f"τ_c at the edge of what the span resolves ({tau_c:.3g} s, searched "
-                   f"{bounds[0]:.3g}–{bounds[1]:.3g} s)")
+            why = (f"τ_c at the edge of what the record resolves ({tau_c:.3g} s, searched "
+                   f"{bounds[0]:.3g}–{bounds[1]:.3g} s: too short a record, or high-frequency colour)")
         elif sigma <= 0:
             why = "σ at the zero bound"
         elif lr < lr_min:
