@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from orbcal.cli._common import console, guarded
+from orbcal.cli._common import console, guarded, progress_bar
 from orbcal.cli.tables import print_calibration_table
 from orbcal.errors import DatasetError, OrbcalInputError
 
@@ -107,7 +107,8 @@ def _calibrate_one(dataset, out, method, compare, report, checks, estimate_laten
         console.print(f"imported {dataset} -> {folder}", markup=False, soft_wrap=True)
         ds = read_dataset(folder)
     else:
-        ds = read_dataset(dataset)
+        with progress_bar(f"reading {dataset.name}") as update:  # a bar on a terminal only (as simulate)
+            ds = read_dataset(dataset, progress=update)
     for w in ds.warnings:
         console.print(f"warning: {w}", markup=False, soft_wrap=True)
     if checks:
@@ -119,8 +120,12 @@ def _calibrate_one(dataset, out, method, compare, report, checks, estimate_laten
     if noise_note:
         console.print(f"note: {noise_note}", markup=False, soft_wrap=True)
     order = [method] + ([m for m in methods if m != method] if compare else [])
-    results = run_methods(ds, order, progress=lambda name: console.print(f"calibrating: {name}", markup=False),
-                          settings=method_settings(estimate_latency))
+    settings = method_settings(estimate_latency)
+    with progress_bar("batch: passes over the data", enabled="batch" in order) as update:
+        if "batch" in order:
+            settings["batch"] = {**settings.get("batch", {}), "progress": update}
+        results = run_methods(ds, order, progress=lambda name: console.print(f"calibrating: {name}", markup=False),
+                              settings=settings)
     why = unusable_reason(results[method], ds)
     if why:
         raise DatasetError(f"{ds.source or dataset}: no calibration written: {why}")

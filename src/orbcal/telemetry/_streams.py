@@ -20,7 +20,7 @@ import numpy as np
 
 from orbcal.attitude import sign_continuous
 from orbcal.errors import DatasetError
-from orbcal.telemetry._tables import VALID, RawTable, TableSpec, format_value, valid_mask
+from orbcal.telemetry._tables import VALID, RawTable, TableSpec, format_value, stacked, valid_mask
 from orbcal.telemetry.dataset import GyroStream, StarStream
 
 __all__ = [
@@ -122,8 +122,16 @@ def gyro_layout(columns) -> tuple[str, tuple[str, ...]]:
     return "unit", numbered_columns(prefix, len(_numbered(list(columns), prefix)))
 
 
-GYRO_SPEC = TableSpec("gyro", _gyro_columns, has_valid=True)
-STAR_SPEC = TableSpec("star", _star_columns, has_valid=True)
+def _gyro_block(columns) -> tuple[str, ...]:
+    return gyro_layout(columns)[1]
+
+
+def _star_block(columns) -> tuple[str, ...]:
+    return QUAT_COLUMNS
+
+
+GYRO_SPEC = TableSpec("gyro", _gyro_columns, has_valid=True, block=_gyro_block)
+STAR_SPEC = TableSpec("star", _star_columns, has_valid=True, block=_star_block)
 
 
 def check_increasing(tab: RawTable, t: np.ndarray, use: np.ndarray) -> None:
@@ -219,7 +227,7 @@ def gyro_stream(tab: RawTable) -> tuple[GyroStream, int, list[str]]:
     layout, cols = gyro_layout(tab.columns)
     increments = cols[0].startswith("dth")
     placed = _placed(tab, warnings)
-    x = np.column_stack([tab.columns[c] for c in cols])
+    x = stacked(tab, cols)  # a file's (n, N) block as read, or a new stack
     channel_ok = None
     if layout == "triad":
         keep = placed & np.isfinite(x).all(axis=1)
@@ -255,8 +263,12 @@ def gyro_stream(tab: RawTable) -> tuple[GyroStream, int, list[str]]:
             f"({len(tab)} rows: {int(tab.invalid.sum())} marked valid=0, "
             f"{rejected - int(tab.invalid.sum())} dropped)"
         )
-    t = np.ascontiguousarray(tab.columns["t"][keep])
-    x = np.ascontiguousarray(x[keep])
+    if n_kept == len(tab):  # nothing dropped: no copy of a week of rows
+        t = tab.columns["t"] if tab.owned else tab.columns["t"].copy()
+        x = np.ascontiguousarray(x)
+    else:
+        t = np.ascontiguousarray(tab.columns["t"][keep])
+        x = np.ascontiguousarray(x[keep])
     if not increments:
         return GyroStream(t=t, omega_G=x, channel_ok=channel_ok), rejected, warnings
     rows = np.flatnonzero(keep)
@@ -285,7 +297,7 @@ def star_stream(tab: RawTable, latency_s: float = 0.0) -> tuple[StarStream, int,
     warnings: list[str] = []
     head = _head_column(tab) if HEAD in tab.columns else None
     placed = _placed(tab, warnings, head)
-    q = np.column_stack([tab.columns[c] for c in QUAT_COLUMNS])
+    q = stacked(tab, QUAT_COLUMNS)
     finite = np.isfinite(q).all(axis=1)
     with np.errstate(over="ignore"):
         norm = np.linalg.norm(np.where(finite[:, None], q, 0.0), axis=1)
@@ -309,7 +321,8 @@ def star_stream(tab: RawTable, latency_s: float = 0.0) -> tuple[StarStream, int,
             f"{tab.name}: no usable star sample ({len(tab)} rows: {int(tab.invalid.sum())} marked "
             f"valid=0, {rejected - int(tab.invalid.sum())} dropped)"
         )
-    q, norm = q[keep], norm[keep]
+    if n_kept < len(tab):
+        q, norm = q[keep], norm[keep]
     renorm = np.abs(norm - 1.0) > UNIT_EXACT  # leave unit ones bit for bit as written
     q[renorm] /= norm[renorm, None]
     t = tab.columns["t"][keep] - latency_s

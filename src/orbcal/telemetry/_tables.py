@@ -34,6 +34,11 @@ A reader's duties (so that the stream checks downstream are format-free):
   starting with the file name and naming the line, row, column or key;
 - return every requested column as float64 (NaN where a cell is empty, anything in rows
   marked ``valid = 0``) and the mask of rows marked ``valid = 0``.
+
+A reader may also fill the columns ``spec.block(columns)`` names (the gyro channels, the
+quaternion) as the consecutive columns of one C-contiguous (n, k) array that it allocated
+(:func:`stacked` then hands that array on instead of a copy: the Parquet reader does, so
+that a week of gyro rows is read into its final array once).
 """
 
 import inspect
@@ -52,6 +57,7 @@ if TYPE_CHECKING:
 __all__ = [
     "TableSpec", "RawTable", "TableFormat", "register_table_format", "table_formats",
     "table_format", "find_table", "read_table", "valid_mask", "format_value", "format_cell", "VALID",
+    "stacked",
 ]
 
 VALID = "valid"
@@ -70,11 +76,19 @@ class TableSpec:
         :class:`DatasetError` naming a missing column.
     has_valid : bool
         Whether a ``valid`` column (1/0) marks rows to ignore; it is then loaded too.
+    block : callable ``(columns) -> tuple[str, ...]``, optional
+        Of the selected columns, those the stream builder stacks into one (n, k) array (in
+        that order); a reader may return them as the columns of such an array (:func:`stacked`).
     """
 
     kind: str
     select: Callable[[Sequence[str], str], list[str]]
     has_valid: bool = True
+    block: Callable[[Sequence[str]], tuple] | None = None
+
+    def block_columns(self, columns: Sequence[str]) -> tuple:
+        """The columns to stack (empty without ``block``)."""
+        return tuple(self.block(columns)) if self.block is not None else ()
 
     def columns(self, names: Sequence[str], file_name: str) -> list[str]:
         """The columns to load from a file with these ``names`` (``valid`` last, if any)."""
@@ -104,6 +118,9 @@ class RawTable:
         formats (header = line 1), the 1-based row number for Parquet.
     row_word : str
         ``"line"`` or ``"row"``.
+    owned : bool
+        The columns are the reader's own fresh arrays (no caller holds them): the stream
+        builders may hand them on without a copy.
     """
 
     name: str
@@ -111,6 +128,7 @@ class RawTable:
     invalid: np.ndarray
     rows: np.ndarray
     row_word: str = "line"
+    owned: bool = False
 
     def __len__(self) -> int:
         return len(self.invalid)
@@ -142,16 +160,20 @@ class TableFormat:
     write: Callable[[Path, Mapping[str, np.ndarray]], None] | None = None
     kinds: tuple | None = None
     takes_meta: bool = field(init=False, repr=False, compare=False)
+    takes_progress: bool = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "takes_meta", _takes_meta(self.read))
+        object.__setattr__(self, "takes_progress", _takes_keyword(self.read, "progress"))
 
     def serves(self, kind: str) -> bool:
         return self.kinds is None or kind in self.kinds
 
-    def load(self, path: Path, spec: TableSpec, meta: "Meta") -> RawTable:
-        """``read(path, spec, meta)`` (or ``read(path, spec)`` for a two-argument reader)."""
-        return self.read(path, spec, meta) if self.takes_meta else self.read(path, spec)
+    def load(self, path: Path, spec: TableSpec, meta: "Meta", progress=None) -> RawTable:
+        """``read(path, spec, meta)`` (or ``read(path, spec)`` for a two-argument reader);
+        ``progress(rows_done, rows)`` is handed to a reader with a ``progress`` keyword."""
+        kw = {"progress": progress} if progress is not None and self.takes_progress else {}
+        return self.read(path, spec, meta, **kw) if self.takes_meta else self.read(path, spec, **kw)
 
 
 def _takes_meta(read: Callable) -> bool:
@@ -162,6 +184,15 @@ def _takes_meta(read: Callable) -> bool:
         return True
     positional = [p for p in params if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
     return any(p.kind is p.VAR_POSITIONAL for p in params) or len(positional) >= 3
+
+
+def _takes_keyword(read: Callable, name: str) -> bool:
+    """Whether ``read`` names the keyword argument ``name`` in its signature."""
+    try:
+        p = inspect.signature(read).parameters.get(name)
+    except (TypeError, ValueError):
+        return False
+    return p is not None and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)
 
 
 _FORMATS: dict[str, TableFormat] = {}
@@ -209,19 +240,37 @@ def find_table(folder: Path, kind: str, *, required: bool = True) -> tuple[Path,
     return found[0]
 
 
-def read_table(path: Path, fmt: TableFormat, spec: TableSpec, meta: "Meta | None" = None) -> RawTable:
+def read_table(path: Path, fmt: TableFormat, spec: TableSpec, meta: "Meta | None" = None, *,
+               progress=None) -> RawTable:
     """``fmt.read(path, spec, meta)``, with an unreadable file (permissions, I/O) a DatasetError.
 
-    ``meta`` None stands for a folder without ``meta.json`` (the defaults, ``Meta()``).
+    ``meta`` None stands for a folder without ``meta.json`` (the defaults, ``Meta()``);
+    ``progress(rows_done, rows)``, for a reader that reports it (Parquet: per row group).
     """
     if meta is None:
         from orbcal.telemetry._meta import Meta
 
         meta = Meta()
     try:
-        return fmt.load(path, spec, meta)
+        return fmt.load(path, spec, meta, progress)
     except OSError as exc:
         raise DatasetError(f"{path.name}: cannot read the file ({exc.strerror or exc})") from exc
+
+
+def stacked(tab: RawTable, names: Sequence[str]) -> np.ndarray:
+    """The columns ``names`` of ``tab`` as one new (n, k) float64 array: the reader's own
+    block when the table is ``owned`` and they are that block's consecutive columns (no
+    copy), else ``np.column_stack``. Either way the caller may modify it."""
+    cols = [tab.columns[c] for c in names]
+    base = cols[0].base
+    k = len(cols)
+    if (tab.owned and isinstance(base, np.ndarray) and base.ndim == 2 and base.shape == (cols[0].shape[0], k)
+            and base.dtype == np.float64 and base.flags.c_contiguous and base.flags.owndata):
+        start = base.__array_interface__["data"][0]
+        if all(c.base is base and c.__array_interface__["data"][0] == start + 8 * i
+               and c.strides == (8 * k,) for i, c in enumerate(cols)):
+            return base
+    return np.column_stack(cols)
 
 
 def format_value(x: float) -> str:

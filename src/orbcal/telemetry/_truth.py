@@ -11,9 +11,14 @@ q0..q3, wx, wy, wz`` (``q_IB`` and ``omega_B``, as written); every other column 
 by, bz``, ``m00 .. m22``, ...) is kept in ``Truth.raw["history"]`` (name -> float64
 array). Truth rows are taken as they are: no ``valid`` column meaning, no drops; ``t``
 must strictly increase.
+
+A ``truth.parquet`` is read lazily (a week of 10 Hz truth is 0.5 GB that ``orbcal
+calibrate`` never looks at): its columns and types, and its ``t`` (strictly increasing),
+are checked when the dataset is read; ``q_IB``, ``omega_B`` and the history columns are
+read on first use (:class:`LazyTruth`, a :class:`Truth` like any other).
 """
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +29,7 @@ from orbcal.telemetry._streams import QUAT_COLUMNS, RATE_COLUMNS, check_increasi
 from orbcal.telemetry._tables import TableSpec, find_table, read_table
 from orbcal.telemetry.dataset import Truth
 
-__all__ = ["TRUTH_SPEC", "TRUTH_TABLE_COLUMNS", "read_truth"]
+__all__ = ["TRUTH_SPEC", "TRUTH_TABLE_COLUMNS", "read_truth", "LazyTruth"]
 
 TRUTH_TABLE_COLUMNS = ("t", *QUAT_COLUMNS, *RATE_COLUMNS)
 
@@ -79,6 +84,99 @@ def _truth_columns(names: Sequence[str], file_name: str) -> list[str]:
 TRUTH_SPEC = TableSpec("truth", _truth_columns, has_valid=False)
 
 
+def _t_column(names: Sequence[str], file_name: str) -> list[str]:
+    _truth_columns(names, file_name)  # every column there
+    return ["t"]
+
+
+_T_ONLY = TableSpec("truth", _t_column, has_valid=False)
+
+
+def _checked_t(tab) -> np.ndarray:
+    t = tab.columns["t"]
+    if not np.isfinite(t).all():
+        i = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise DatasetError(f"{tab.where(i)}: t is not a finite number")
+    check_increasing(tab, t, np.ones(len(t), bool))
+    return t
+
+
+def _table_fields(tab) -> dict:
+    """``t``, ``q_IB``, ``omega_B`` and the ``history`` columns of a truth table."""
+    return {"t": _checked_t(tab),
+            "q_IB": np.column_stack([tab.columns[c] for c in QUAT_COLUMNS]),
+            "omega_B": np.column_stack([tab.columns[c] for c in RATE_COLUMNS]),
+            "history": {c: v for c, v in tab.columns.items() if c not in TRUTH_TABLE_COLUMNS}}
+
+
+class _TruthFile:
+    """The truth table's file, read on first use (picklable: a path and a format suffix)."""
+
+    def __init__(self, path: Path, suffix: str, history: tuple):
+        self.path, self.suffix, self.history = Path(path), suffix, history
+        self.fields = None
+
+    def load(self) -> dict:
+        if self.fields is None:
+            from orbcal.telemetry._tables import table_format
+
+            self.fields = _table_fields(read_table(self.path, table_format(self.suffix), TRUTH_SPEC))
+        return self.fields
+
+
+class _History(Mapping):
+    """``Truth.raw["history"]`` of a lazy truth: the column names now, the values on first use."""
+
+    def __init__(self, file: _TruthFile):
+        self._file = file
+
+    def __getitem__(self, name):
+        if name not in self._file.history:
+            raise KeyError(name)
+        return self._file.load()["history"][name]
+
+    def __iter__(self):
+        return iter(self._file.history)
+
+    def __len__(self):
+        return len(self._file.history)
+
+
+_LAZY = frozenset(("t", "q_IB", "omega_B"))
+
+
+class LazyTruth(Truth):
+    """A :class:`Truth` whose ``t``, ``q_IB`` and ``omega_B`` (and ``raw["history"]``) come
+    from the truth table on first access (read once, then kept)."""
+
+    def __getattribute__(self, name):
+        if name in _LAZY:
+            d = object.__getattribute__(self, "__dict__")
+            file = d.get("_truth_file")
+            if file is not None and d.get(name) is None:
+                f = file.load()
+                for k in _LAZY:
+                    object.__setattr__(self, k, f[k])
+        return object.__getattribute__(self, name)
+
+
+def _lazy_truth(values: dict, raw: dict, path: Path, fmt) -> LazyTruth:
+    """The truth with its table checked now (columns, types, ``t``) and read on first use."""
+    import pyarrow.parquet as pq
+
+    from orbcal.telemetry._parquet import check_types
+
+    _checked_t(read_table(path, fmt, _T_ONLY))
+    schema = pq.ParquetFile(path).schema_arrow
+    cols = _truth_columns(list(schema.names), path.name)
+    check_types(schema, cols, path.name, has_valid=False)
+    history = tuple(c for c in cols if c not in TRUTH_TABLE_COLUMNS)
+    file = _TruthFile(path, fmt.suffix, history)
+    truth = LazyTruth(**values, raw={**raw, "history": _History(file)})
+    object.__setattr__(truth, "_truth_file", file)
+    return truth
+
+
 def read_truth(folder: Path) -> tuple[Truth | None, list[str]]:
     """The truth of a simulated dataset, or None without ``truth.json``; and warnings."""
     json_path = folder / "truth.json"
@@ -111,14 +209,9 @@ def read_truth(folder: Path) -> tuple[Truth | None, list[str]]:
     kw = {}
     if table is not None:
         path, fmt = table
-        tab = read_table(path, fmt, TRUTH_SPEC)
-        t = tab.columns["t"]
-        if not np.isfinite(t).all():
-            i = int(np.flatnonzero(~np.isfinite(t))[0])
-            raise DatasetError(f"{tab.where(i)}: t is not a finite number")
-        check_increasing(tab, t, np.ones(len(t), bool))
-        kw["t"] = t
-        kw["q_IB"] = np.column_stack([tab.columns[c] for c in QUAT_COLUMNS])
-        kw["omega_B"] = np.column_stack([tab.columns[c] for c in RATE_COLUMNS])
-        raw["history"] = {c: v for c, v in tab.columns.items() if c not in TRUTH_TABLE_COLUMNS}
+        if fmt.suffix == ".parquet":
+            return _lazy_truth(values, raw, path, fmt), []
+        f = _table_fields(read_table(path, fmt, TRUTH_SPEC))
+        raw["history"] = f.pop("history")
+        kw.update(f)
     return Truth(**values, **kw, raw=raw), []

@@ -40,7 +40,7 @@ from orbcal.telemetry.dataset import Dataset, StarHead
 __all__ = ["read_dataset", "dataset_from_arrays"]
 
 
-def read_dataset(folder, *, load_truth: bool = True) -> Dataset:
+def read_dataset(folder, *, load_truth: bool = True, progress=None) -> Dataset:
     """Read and validate a dataset folder.
 
     Parameters
@@ -48,7 +48,11 @@ def read_dataset(folder, *, load_truth: bool = True) -> Dataset:
     folder : str or Path
         The dataset folder.
     load_truth : bool
-        Attach ``truth.json`` (+ the truth table) as ``Dataset.truth`` when present.
+        Attach ``truth.json`` (+ the truth table) as ``Dataset.truth`` when present (a
+        ``truth.parquet`` is checked now and read on first use: ``_truth.LazyTruth``).
+    progress : callable ``(done, total)``, optional
+        Told as the gyro and star tables are read (Parquet: after each row group), in
+        bytes of the two files.
 
     Returns
     -------
@@ -70,10 +74,19 @@ def read_dataset(folder, *, load_truth: bool = True) -> Dataset:
     meta = read_meta(meta_path) if meta_path.is_file() else Meta()
     gyro_path, gyro_fmt = find_table(folder, "gyro")
     star_path, star_fmt = find_table(folder, "star")
-    gyro_tab = read_table(gyro_path, gyro_fmt, GYRO_SPEC, meta)
-    star_tab = read_table(star_path, star_fmt, STAR_SPEC, meta)
+    sizes = (gyro_path.stat().st_size, star_path.stat().st_size)
+    gyro_tab = read_table(gyro_path, gyro_fmt, GYRO_SPEC, meta, progress=_share(progress, 0, sizes[0], sum(sizes)))
+    star_tab = read_table(star_path, star_fmt, STAR_SPEC, meta,
+                          progress=_share(progress, sizes[0], sizes[1], sum(sizes)))
     return _assemble(gyro_tab, star_tab, meta, source=str(folder),
                      truth=(lambda: read_truth(folder)) if load_truth else None)
+
+
+def _share(progress, offset: int, size: int, total: int):
+    """A table reader's ``(rows_done, rows)`` as ``progress(bytes_done, bytes_total)`` over the files."""
+    if progress is None:
+        return None
+    return lambda done, n: progress(offset + (size * done) // max(n, 1), total)
 
 
 def _assemble(gyro_tab: RawTable, star_tab: RawTable, meta: Meta, *, truth=None, source: str = "") -> Dataset:

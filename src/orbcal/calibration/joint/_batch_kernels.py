@@ -16,6 +16,12 @@ Error kinematics (Markley & Crassidis 2014, eq. 6.60 with the body-frame error
 so over a step of length h at constant rate: ``Φ_θθ = exp(−[φ×])``, ``φ = ω̂ h``, and
 ``Φ_θp ≈ −h (I − [φ×]/2) M⁻¹ [I, I ⊗ ω̃ᵀ]``; ``Q_θθ = σ_v² h M⁻¹M⁻ᵀ``. ``ω̃`` (the rate
 in the Jacobian) may differ from the integrated ``ω̂`` (see ``batch.py``).
+
+The batch calls :func:`filter_pass_gyro`, which applies the gyro correction
+``ω̂_S = M⁻¹(ω* − b)`` inside the time loop, so that no corrected copy of the gyro (two
+(Ng−1, 3) arrays, 145 MB each for a week at 10 Hz) is made; :func:`filter_pass` takes the
+corrected rates as arrays (the Cramér-Rao bound's true rates). Both run one loop, with the
+same arithmetic as ``sensors.correction.correct_rates`` (bit for bit).
 """
 
 import numpy as np
@@ -25,7 +31,37 @@ from orbcal.attitude.kernels import coning_increment_into, qerror_into, qpropaga
 from orbcal.calibration.joint import steps as _s
 from orbcal.calibration.joint.status import ACCEPTED, INIT, REJECTED
 
-__all__ = ["filter_pass"]
+__all__ = ["filter_pass", "filter_pass_gyro", "filtered_cumulative"]
+
+
+@jit
+def interval_rates(g_a, g_b, off_b, i, b_G, Minv, correct, wa, wb):
+    """The rates at the start and end of gyro interval ``i``: ``wa = M⁻¹(g_a[i] − b)``,
+    ``wb = M⁻¹(g_b[i + off_b] − b)`` (``correct``), else ``g_a[i]``, ``g_b[i + off_b]``
+    as they are (``correct_rates``' arithmetic, in its order)."""
+    ib = i + off_b
+    if correct:
+        xa, ya, za = g_a[i, 0] - b_G[0], g_a[i, 1] - b_G[1], g_a[i, 2] - b_G[2]
+        xb, yb, zb = g_b[ib, 0] - b_G[0], g_b[ib, 1] - b_G[1], g_b[ib, 2] - b_G[2]
+        for r in range(3):
+            wa[r] = Minv[r, 0] * xa + Minv[r, 1] * ya + Minv[r, 2] * za
+            wb[r] = Minv[r, 0] * xb + Minv[r, 1] * yb + Minv[r, 2] * zb
+    else:
+        for r in range(3):
+            wa[r] = g_a[i, r]
+            wb[r] = g_b[ib, r]
+
+
+@jit
+def filter_pass_gyro(t_g, data, off_b, b_G, w_j, t_s, q_meas, use, j0, Minv, arw, rrw, gm_tau, gm_sigma, R, gate,
+                     do_gate, estimate, cov, x0, P0, n, q_pred, q_post, resets, nu_out, S_out, nis_out, status, x, P):
+    """:func:`filter_pass` on the measured gyro: the rates of interval ``i`` are
+    ``M⁻¹(data[i] − b)`` and ``M⁻¹(data[i + off_b] − b)`` (``data`` (Ng, 3) rate samples with
+    ``off_b = 1``, or (Ng−1, 3) interval mean rates with ``off_b = 0``; ``b_G`` (3,) rad/s in
+    G, ``Minv`` the filter's ``M⁻¹``). The other parameters and the outputs as
+    :func:`filter_pass`."""
+    return _pass(t_g, data, data, off_b, b_G, True, w_j, t_s, q_meas, use, j0, Minv, arw, rrw, gm_tau, gm_sigma, R,
+                 gate, do_gate, estimate, cov, x0, P0, n, q_pred, q_post, resets, nu_out, S_out, nis_out, status, x, P)
 
 
 @jit
@@ -75,6 +111,15 @@ def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, use, j0, Minv, arw, rrw, gm_tau
     int
         The number of attitude re-initialisations after the first.
     """
+    return _pass(t_g, w_a, w_b, 0, np.zeros(3), False, w_j, t_s, q_meas, use, j0, Minv, arw, rrw, gm_tau, gm_sigma,
+                 R, gate, do_gate, estimate, cov, x0, P0, n, q_pred, q_post, resets, nu_out, S_out, nis_out, status,
+                 x, P)
+
+
+@jit
+def _pass(t_g, g_a, g_b, off_b, b_G, correct, w_j, t_s, q_meas, use, j0, Minv, arw, rrw, gm_tau, gm_sigma, R, gate,
+          do_gate, estimate, cov, x0, P0, n, q_pred, q_post, resets, nu_out, S_out, nis_out, status, x, P):
+    """The loop of both passes (rates from :func:`interval_rates`)."""
     Ng = t_g.shape[0]
     Ns = t_s.shape[0]
     j = _s.start_pass(t_g, t_s, q_meas, use, j0, x0, P0, n, x, P, q_pred, q_post, resets, nu_out, S_out,
@@ -114,6 +159,9 @@ def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, use, j0, Minv, arw, rrw, gm_tau
     Sd = np.zeros(3)
     wc = np.zeros(3)
     we = np.zeros(3)
+    ra = np.zeros(3)
+    rb = np.zeros(3)
+    i_rates = -1
     n_reinit = 0
     accepted_since_init = 0
     consec_rej = 0
@@ -137,9 +185,12 @@ def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, use, j0, Minv, arw, rrw, gm_tau
                 g = t_g[i + 1] - t_g[i]
                 fa = (tc - t_g[i]) / g
                 fe = (te - t_g[i]) / g
+                if i != i_rates:
+                    interval_rates(g_a, g_b, off_b, i, b_G, Minv, correct, ra, rb)
+                    i_rates = i
                 for k in range(3):
-                    wc[k] = w_a[i, k] + (w_b[i, k] - w_a[i, k]) * fa
-                    we[k] = w_a[i, k] + (w_b[i, k] - w_a[i, k]) * fe
+                    wc[k] = ra[k] + (rb[k] - ra[k]) * fa
+                    we[k] = ra[k] + (rb[k] - ra[k]) * fe
                 if cov:
                     _s.substep(wc, we, w_j[i], h, Minv, GG, arw2, Att, Atp, Aq, phi, C, A, T3, T12)
                 else:
@@ -221,3 +272,36 @@ def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, use, j0, Minv, arw, rrw, gm_tau
             q_post[j, k] = q[k]
         j_last = j
     return n_reinit
+
+
+@jit
+def filtered_cumulative(t_g, data, off_b, b_G, Minv, t_s, idx, resets, init, cum):
+    """``cum[i] = ∫_{t_0}^{t_i} f dt`` of the filtered rate ``f`` (constant per gyro interval):
+    ``f = ½(ŵ_a + ŵ_b) + δθ⁺_j / Δt_j`` with ``ŵ = M⁻¹(ω* − b)`` of the interval (as
+    :func:`filter_pass_gyro` reads ``data``), ``δθ⁺_j`` the folded correction ``resets[idx[j]]``
+    of the star interval ``(t_s[idx[j−1]], t_s[idx[j]]]`` that holds the interval's midpoint
+    (none where the attitude restarted, ``init``, or with ``idx`` empty). The arithmetic of
+    ``rates.filtered_rate`` followed by ``rates.moving_average``'s cumulative, bit for bit,
+    without the (Ng−1, 3) rate array."""
+    wa = np.zeros(3)
+    wb = np.zeros(3)
+    f = np.zeros(3)
+    j = 1
+    m = idx.shape[0]
+    for k in range(3):
+        cum[0, k] = 0.0
+    for i in range(t_g.shape[0] - 1):
+        interval_rates(data, data, off_b, i, b_G, Minv, True, wa, wb)
+        for k in range(3):
+            f[k] = 0.5 * (wa[k] + wb[k])
+        if m > 0:
+            tm = 0.5 * (t_g[i] + t_g[i + 1])
+            while j < m and t_s[idx[j]] < tm:
+                j += 1
+            if 0 < j < m and tm > t_s[idx[0]] and not init[idx[j]]:
+                dt = t_s[idx[j]] - t_s[idx[j - 1]]
+                for k in range(3):
+                    f[k] += resets[idx[j], k] / dt
+        h = t_g[i + 1] - t_g[i]
+        for k in range(3):
+            cum[i + 1, k] = cum[i, k] + f[k] * h

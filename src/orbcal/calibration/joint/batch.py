@@ -30,7 +30,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from orbcal._jit import jit
 from orbcal.attitude.quaternion import qconj, qmul, quat_log
 from orbcal.calibration.joint import _batch_kernels as _k
 from orbcal.calibration.joint import messages as _w
@@ -50,7 +49,6 @@ from orbcal.calibration.joint.status import ACCEPTED, GATE_NIS, INIT, REJECTED
 from orbcal.calibration.result import CalibrationResult
 from orbcal.errors import DatasetError
 from orbcal.estimation.robust import robust_sigma
-from orbcal.sensors.correction import correct_rates
 
 __all__ = ["BatchCalibrator", "calibrate_batch", "SensorNoise", "sensor_noise", "PRIOR_SIGMA_B", "PRIOR_SIGMA_M",
            "GATE_NIS", "PARAMETER_NAMES", "PRIOR_LIMITED"]
@@ -60,11 +58,15 @@ __all__ = ["BatchCalibrator", "calibrate_batch", "SensorNoise", "sensor_noise", 
 class Linearisation:
     """What a pass leaves for the next one's Jacobian rate: the corrected mid-interval rate
     ``w_mid`` (Ng−1, 3, rad/s in S), the folded attitude corrections ``resets`` (Ns, 3, rad)
-    and the sample ``status`` (Ns,)."""
+    and the sample ``status`` (Ns,). The triad batch keeps no ``w_mid`` (None) but the
+    correction it came from, ``b_G`` (3,) and ``Minv`` (3, 3): the rate is recomputed from
+    the gyro inside the kernel (``_batch_kernels.filtered_cumulative``), bit for bit."""
 
-    w_mid: np.ndarray
+    w_mid: np.ndarray | None
     resets: np.ndarray
     status: np.ndarray
+    b_G: np.ndarray | None = None
+    Minv: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -83,10 +85,11 @@ class PassResult:
 
     Per star sample (Ns): ``q_pred``, ``q_post`` (4, the attitude before and after the
     update), ``resets`` (3, rad), ``nu`` (3, rad), ``S`` (3, rad², diag of the innovation
-    covariance), ``nis``, ``status``. ``n_reinit``: attitude restarts. ``w_mid`` (Ng−1, 3):
-    the corrected rate it integrated. With the covariance: ``dp`` (12, the Gauss-Newton step
-    of ``[b, vec M]``), ``cov`` (12, 12), the final state ``x`` and covariance ``P`` (n,
-    n×n) and the ``span`` (s) of the processed samples; None otherwise.
+    covariance), ``nis``, ``status``. ``n_reinit``: attitude restarts. ``b_G`` (3,), ``Minv``
+    (3, 3): the gyro correction ``M⁻¹(ω* − b)`` it integrated with. With the covariance:
+    ``dp`` (12, the Gauss-Newton step of ``[b, vec M]``), ``cov`` (12, 12), the final state
+    ``x`` and covariance ``P`` (n, n×n) and the ``span`` (s) of the processed samples; None
+    otherwise.
     """
 
     q_pred: np.ndarray
@@ -97,7 +100,8 @@ class PassResult:
     nis: np.ndarray
     status: np.ndarray
     n_reinit: int
-    w_mid: np.ndarray
+    b_G: np.ndarray
+    Minv: np.ndarray
     dp: np.ndarray | None = None
     cov: np.ndarray | None = None
     x: np.ndarray | None = None
@@ -105,7 +109,7 @@ class PassResult:
     span: float | None = None
 
     def linearisation(self) -> Linearisation:
-        return Linearisation(self.w_mid, self.resets, self.status)
+        return Linearisation(None, self.resets, self.status, self.b_G, self.Minv)
 
 
 @dataclass(frozen=True)
@@ -120,43 +124,20 @@ class GaussNewtonResult:
     converged: bool
 
 
-def _corrected(data, kind, b, Minv):
-    """``ω̂_S = M⁻¹(ω* − b)`` at the start and end of every gyro interval."""
-    w = correct_rates(data, b, Minv)
-    if kind == "rate":
-        return np.ascontiguousarray(w[:-1]), np.ascontiguousarray(w[1:])
-    w = np.ascontiguousarray(w)
-    return w, w
+_jacobian_rates = _r.jacobian_rates  # the unit filter's entry (``joint.unit``)
 
 
-@jit
-def _filtered_rate(t_g, w_mid, t_s, idx, resets, init, out):
-    """``out = w_mid + δθ⁺_j / Δt_j`` over each gyro interval (by its midpoint) inside the
-    star interval ``(t_s[idx[j−1]], t_s[idx[j]]]`` (no correction where the attitude restarted)."""
-    j = 1
-    m = idx.shape[0]
-    for i in range(w_mid.shape[0]):
-        tm = 0.5 * (t_g[i] + t_g[i + 1])
-        while j < m and t_s[idx[j]] < tm:
-            j += 1
-        for k in range(3):
-            out[i, k] = w_mid[i, k]
-        if 0 < j < m and tm > t_s[idx[0]] and not init[idx[j]]:
-            dt = t_s[idx[j]] - t_s[idx[j - 1]]
-            for k in range(3):
-                out[i, k] += resets[idx[j], k] / dt
-
-
-def _jacobian_rates(t_g, w_mid, t_s, prev: Linearisation | None):
-    """The rate for the ``δM`` Jacobian: the previous pass's filtered rate, averaged and
-    shrunk to zero where insignificant (``joint.rates``)."""
-    f = w_mid
-    if prev is not None:
-        f = np.empty_like(prev.w_mid)
-        _filtered_rate(t_g, prev.w_mid, t_s, np.flatnonzero(prev.status >= ACCEPTED), prev.resets,
-                       prev.status == INIT, f)
-    w_j, _ = _r.shrink_insignificant(t_g, f)
-    return w_j
+def _star_against_gyro(res: PassResult, q_meas, idx, chunk=1 << 16):
+    """``r[u] = log(D_u⁻¹ ⊗ q_meas[idx[u]]⁻¹ ⊗ q_meas[idx[u+1]])`` (rad, (m−1, 3)), ``D_u`` the
+    gyro's rotation between the samples ``idx[u]`` and ``idx[u+1]``: row by row, in chunks (a
+    week's quaternion temporaries would be ten arrays of 100 MB)."""
+    r = np.empty((max(idx.size - 1, 0), 3))
+    for a in range(0, r.shape[0], chunk):
+        e = min(a + chunk, r.shape[0])
+        i0, i1 = idx[a:e], idx[a + 1:e + 1]
+        D = qmul(qconj(res.q_post[i0]), res.q_pred[i1])
+        r[a:e] = quat_log(qmul(qconj(D), qmul(qconj(q_meas[i0]), q_meas[i1])))
+    return r
 
 
 class BatchCalibrator:
@@ -176,6 +157,9 @@ class BatchCalibrator:
         Converged when every parameter's step is below this fraction of its σ.
     estimate_latency : bool
         Also estimate the tracker latency τ (``star_latency_s`` of ``meta.json`` its prior).
+    progress : callable ``(passes_done, passes)``, optional
+        Told after each pass over the data (a plain triad); ``passes`` is one more than
+        done until the estimate has converged.
 
     A dataset that is no plain triad (N ≠ 3 gyros, a channel missing in some rows, several
     tracker heads) or ``estimate_latency=True`` is calibrated by the general unit filter
@@ -184,22 +168,28 @@ class BatchCalibrator:
     """
 
     def __init__(self, *, prior_sigma_b=PRIOR_SIGMA_B, prior_sigma_M=PRIOR_SIGMA_M, gate_nis=GATE_NIS,
-                 max_iterations=12, tol_sigma=1e-2, estimate_latency=False):
+                 max_iterations=12, tol_sigma=1e-2, estimate_latency=False, progress=None):
         self.prior_sigma_b = prior_sigma_b
         self.prior_sigma_M = prior_sigma_M
         self.gate_nis = gate_nis
         self.max_iterations = max_iterations
         self.tol_sigma = tol_sigma
         self.estimate_latency = estimate_latency
+        self.progress = progress
+
+    def _tell(self, final=False):
+        self._passes = getattr(self, "_passes", 0) + (0 if final else 1)
+        if self.progress is not None:
+            self.progress(self._passes, self._passes + (0 if final else 1))
 
     # -- one pass ----------------------------------------------------------------------
     def _pass(self, inp: JointInput, noise, b, M, prev, screen=None, gate=None, cov=True) -> PassResult:
         g, t_s = inp.gyro, inp.t_s
         n = noise.n_states
         Minv = np.linalg.inv(M)
-        w_a, w_b = _corrected(g.data, g.kind, b, Minv)
-        w_mid = 0.5 * (w_a + w_b)
-        w_j = _jacobian_rates(g.t, w_mid, t_s, prev)
+        b = np.ascontiguousarray(b, dtype=float)
+        # the Jacobian rate only enters the covariance (unused by a cov=False pass)
+        w_j = _r.gyro_jacobian_rates(g, t_s, b, Minv, prev) if cov else np.zeros((0, 3))
         x0 = np.zeros(n)
         x0[3:6] = -b
         x0[6:15] = (inp.C_GS - M).ravel()
@@ -217,13 +207,16 @@ class BatchCalibrator:
         use, j0 = (np.ones(Ns, np.int8), 0) if screen is None else screen
         if gate is None:
             gate = np.inf if self.gate_nis is None else float(self.gate_nis)
-        n_reinit = _k.filter_pass(g.t, w_a, w_b, w_j, t_s, inp.q_meas, use, j0, Minv, noise.arw, noise.rrw,
-                                  noise.gm_tau, noise.gm_sigma, noise.star_sigma**2, gate, np.isfinite(gate), True,
-                                  cov, x0, P0, n, q_pred, q_post, resets, nu, S, nis, status, x, P)
+        data, off = _r.gyro_layout(g)
+        n_reinit = _k.filter_pass_gyro(g.t, data, off, b, w_j, t_s, inp.q_meas, use, j0, Minv, noise.arw, noise.rrw,
+                                       noise.gm_tau, noise.gm_sigma, noise.star_sigma**2, gate, np.isfinite(gate),
+                                       True, cov, x0, P0, n, q_pred, q_post, resets, nu, S, nis, status, x, P)
+        del w_j
+        self._tell()
         idx = np.flatnonzero(status >= ACCEPTED)
         if idx.size < 10:
             raise DatasetError("batch calibration: fewer than 10 star samples inside the gyro coverage")
-        res = PassResult(q_pred, q_post, resets, nu, S, nis, status, int(n_reinit), w_mid)
+        res = PassResult(q_pred, q_post, resets, nu, S, nis, status, int(n_reinit), b, Minv)
         if not cov:
             return res
         span = float(t_s[idx[-1]] - t_s[idx[0]])
@@ -242,8 +235,7 @@ class BatchCalibrator:
         t_s, q_meas = inp.t_s, inp.q_meas
         res = self._pass(inp, noise, b, M, None, gate=np.inf, cov=False)
         idx = np.flatnonzero(res.status >= ACCEPTED)
-        D = qmul(qconj(res.q_post[idx[:-1]]), res.q_pred[idx[1:]])
-        r = quat_log(qmul(qconj(D), qmul(qconj(q_meas[idx[:-1]]), q_meas[idx[1:]])))
+        r = _star_against_gyro(res, q_meas, idx)
         e = r[1:] - r[:-1]  # the slow drift of wrong parameters cancels; an outlier shows
         s = np.maximum(robust_sigma(e), 0.1 * noise.star_sigma)
         bad = np.any(np.abs(e) > k * s, axis=1)  # e[u] involves samples u, u+1, u+2 of idx
@@ -269,7 +261,9 @@ class BatchCalibrator:
         return Screen(use, j0, lost)
 
     def _gauss_newton(self, inp, noise, b, M, prev, log, screen: Screen) -> GaussNewtonResult:
+        res = None
         for _ in range(self.max_iterations):
+            res = None  # the last pass's arrays go before the next pass makes its own (prev keeps what it needs)
             if prev is None:  # the first pass: screened, and a loose gate (far from the solution)
                 gate = np.inf if self.gate_nis is None else 100.0 * self.gate_nis
                 res = self._pass(inp, noise, b, M, prev, screen=(screen.use, screen.j0), gate=gate)
@@ -335,6 +329,7 @@ class BatchCalibrator:
             if not changed:
                 break
         self.result_ = self._result(ds, b, M, res, noise, log, converged, screen.lost)
+        self._tell(final=True)
         self.bias_G_, self.M_, self.covariance_ = self.result_.bias_G, self.result_.M, self.result_.covariance
         return self
 

@@ -12,14 +12,21 @@ value. Two steps keep the Jacobian on the true rate:
    (k σ_r / w̄)²)`` with ``w̄`` the rate averaged over ``detect`` seconds and ``σ_r`` the
    noise of that average (robust, from differences of consecutive window means). Real
    rotation is untouched to ``(kσ_r/w)²`` (1e-6 in a slew); a hold gives exactly 0.
+
+Memory: everything is computed from the cumulative integral of the rate (one (Ng, 3)
+array) into the result (one more); the detection average is formed on the fly
+(:func:`shrink_from_cumulative`), so a week of 10 Hz gyro needs 2 × 145 MB here.
 """
 
 import numpy as np
 
 from orbcal._jit import jit
+from orbcal.calibration.joint import _batch_kernels as _k
+from orbcal.calibration.joint.status import ACCEPTED, INIT
 from orbcal.estimation.robust import robust_sigma
 
-__all__ = ["moving_average", "shrink_insignificant", "SHRINK_K", "WINDOW_S", "DETECT_S"]
+__all__ = ["moving_average", "shrink_insignificant", "shrink_from_cumulative", "filtered_rate", "jacobian_rates",
+           "gyro_jacobian_rates", "gyro_layout", "SHRINK_K", "WINDOW_S", "DETECT_S"]
 
 SHRINK_K = 4.0
 WINDOW_S = 1.0
@@ -97,17 +104,112 @@ def _window_noise(t_g, cum, detect):
 def shrink_insignificant(t_g, f, *, window=WINDOW_S, detect=DETECT_S, k=SHRINK_K, per_interval=True):
     """``f`` averaged over ``window`` and shrunk where insignificant (see the module doc);
     returns it and the noise σ_r (3,) of the ``detect``-second mean."""
-    w, cum = moving_average(t_g, f, window, per_interval=per_interval)
-    w_det = np.empty_like(w)
-    _window_mean(t_g, cum, _midpoints(t_g, per_interval), float(detect), w_det)
+    cum = np.empty((t_g.size, 3))
+    _cumulative(t_g, np.ascontiguousarray(f, dtype=float), per_interval, cum)
+    return shrink_from_cumulative(t_g, cum, window=window, detect=detect, k=k, per_interval=per_interval)
+
+
+def shrink_from_cumulative(t_g, cum, *, window=WINDOW_S, detect=DETECT_S, k=SHRINK_K, per_interval=True):
+    """:func:`shrink_insignificant` from the rate's cumulative integral ``cum`` (Ng, 3) at
+    ``t_g`` (rad; ``cum[0] = 0``): the ``window`` average at the interval midpoints
+    (``per_interval``) or at ``t_g``, shrunk; and σ_r (3,)."""
     sig = _window_noise(t_g, cum, detect)
-    _shrink(w, w_det, (k * sig) ** 2)
+    n_out = t_g.size - 1 if per_interval else t_g.size
+    w = np.empty((n_out, 3))
+    _mean_shrunk(t_g, cum, per_interval, float(window), float(detect), (k * sig) ** 2, w)
     return w, sig
 
 
 @jit
-def _shrink(w, w_det, thr2):
-    for i in range(w.shape[0]):
+def _mean_shrunk(t_g, cum, per_interval, window, detect, thr2, out):
+    """``out[i] = w[i] max(0, 1 − thr2 / w_det[i]²)`` per component, ``w`` and ``w_det`` the
+    ``window`` and ``detect`` means of :func:`_window_mean` at the same instants (its
+    arithmetic, two sweeps side by side; no ``w_det`` array)."""
+    n = t_g.shape[0]
+    a, b, a2, b2 = 0, 0, 0, 0
+    for i in range(out.shape[0]):
+        tm = 0.5 * (t_g[i + 1] + t_g[i]) if per_interval else t_g[i]
+        lo, hi = tm - 0.5 * window, tm + 0.5 * window
+        lo2, hi2 = tm - 0.5 * detect, tm + 0.5 * detect
+        if lo < t_g[0]:
+            lo = t_g[0]
+        if hi > t_g[n - 1]:
+            hi = t_g[n - 1]
+        if lo2 < t_g[0]:
+            lo2 = t_g[0]
+        if hi2 > t_g[n - 1]:
+            hi2 = t_g[n - 1]
+        while a < n - 2 and t_g[a + 1] <= lo:
+            a += 1
+        while b < n - 2 and t_g[b + 1] <= hi:
+            b += 1
+        while a2 < n - 2 and t_g[a2 + 1] <= lo2:
+            a2 += 1
+        while b2 < n - 2 and t_g[b2 + 1] <= hi2:
+            b2 += 1
+        fa = (lo - t_g[a]) / (t_g[a + 1] - t_g[a])
+        fb = (hi - t_g[b]) / (t_g[b + 1] - t_g[b])
+        fa2 = (lo2 - t_g[a2]) / (t_g[a2 + 1] - t_g[a2])
+        fb2 = (hi2 - t_g[b2]) / (t_g[b2 + 1] - t_g[b2])
+        width, width2 = hi - lo, hi2 - lo2
         for c in range(3):
-            d2 = w_det[i, c] * w_det[i, c]
-            w[i, c] *= (1.0 - thr2[c] / d2) if d2 > thr2[c] else 0.0
+            ca = cum[a, c] + (cum[a + 1, c] - cum[a, c]) * fa
+            cb = cum[b, c] + (cum[b + 1, c] - cum[b, c]) * fb
+            w = (cb - ca) / width if width > 0.0 else 0.0
+            ca2 = cum[a2, c] + (cum[a2 + 1, c] - cum[a2, c]) * fa2
+            cb2 = cum[b2, c] + (cum[b2 + 1, c] - cum[b2, c]) * fb2
+            wd = (cb2 - ca2) / width2 if width2 > 0.0 else 0.0
+            d2 = wd * wd
+            out[i, c] = w * ((1.0 - thr2[c] / d2) if d2 > thr2[c] else 0.0)
+
+
+@jit
+def filtered_rate(t_g, w_mid, t_s, idx, resets, init, out):
+    """``out = w_mid + δθ⁺_j / Δt_j`` over each gyro interval (by its midpoint) inside the
+    star interval ``(t_s[idx[j−1]], t_s[idx[j]]]`` (no correction where the attitude restarted)."""
+    j = 1
+    m = idx.shape[0]
+    for i in range(w_mid.shape[0]):
+        tm = 0.5 * (t_g[i] + t_g[i + 1])
+        while j < m and t_s[idx[j]] < tm:
+            j += 1
+        for k in range(3):
+            out[i, k] = w_mid[i, k]
+        if 0 < j < m and tm > t_s[idx[0]] and not init[idx[j]]:
+            dt = t_s[idx[j]] - t_s[idx[j - 1]]
+            for k in range(3):
+                out[i, k] += resets[idx[j], k] / dt
+
+
+def jacobian_rates(t_g, w_mid, t_s, prev):
+    """The rate for the ``δM`` Jacobian: the previous pass's filtered rate, averaged and
+    shrunk to zero where insignificant (module doc)."""
+    f = w_mid
+    if prev is not None:
+        f = np.empty_like(prev.w_mid)
+        filtered_rate(t_g, prev.w_mid, t_s, np.flatnonzero(prev.status >= ACCEPTED), prev.resets,
+                       prev.status == INIT, f)
+    w_j, _ = shrink_insignificant(t_g, f)
+    return w_j
+
+
+def gyro_jacobian_rates(g, t_s, b, Minv, prev):
+    """:func:`jacobian_rates` straight from the gyro (no (Ng−1, 3) rate array): the filtered
+    rate of the previous pass at its correction (``prev.b_G``, ``prev.Minv``), or the rate
+    corrected with ``(b, Minv)`` for the first pass; the same numbers."""
+    data, off = gyro_layout(g)
+    cum = np.empty((g.t.size, 3))
+    if prev is None:
+        none = np.empty(0, np.int64)
+        _k.filtered_cumulative(g.t, data, off, b, Minv, t_s, none, np.empty((0, 3)), np.empty(0, np.bool_), cum)
+    else:
+        _k.filtered_cumulative(g.t, data, off, prev.b_G, prev.Minv, t_s, np.flatnonzero(prev.status >= ACCEPTED),
+                               prev.resets, prev.status == INIT, cum)
+    w_j, _ = shrink_from_cumulative(g.t, cum)
+    return w_j
+
+
+def gyro_layout(g):
+    """``(data, off_b)`` as the kernels read the gyro: rate samples ``i``, ``i + 1`` of an
+    interval, or an integrating gyro's interval mean rate ``i`` at both ends."""
+    return g.data, (1 if g.kind == "rate" else 0)
