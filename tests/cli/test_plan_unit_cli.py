@@ -47,14 +47,15 @@ def test_evaluate_a_unit_per_gyro_heads_latency_and_json(tmp_path, truth_bound):
     for text in ("predicted 1σ per gyro", "bias °/h", "δk ppm", "axis error u ″", "axis error v ″", "fails at s",
                  "head alignment 1σ", "latency τ (stated 50 ms): 1σ 1.49 ms",
                  "not determined by this plan (bound near the planning prior): gyro 2 scale factor and axis "
-                 "error (M[1,2])", "gyro 2's axis error and scale factor are not determined by this plan (it "
+                 "error u (M[1,2])", "gyro 2's scale factor and axis error u are not determined by this plan (it "
                  "fails during the plan, at 2160 s)"):
         assert text in out, text
     doc = json.loads(js.read_text())
     gy = doc["gyros"]
     assert [g["gyro"] for g in gy] == [1, 2, 3, 4] and [g["determined"] for g in gy] == [True, False, True, True]
     assert gy[1]["failure_time_s"] == 2160.0 and gy[1]["scale_factor_ppm"] is None
-    assert gy[1]["axis_error_arcsec"] == [None, None] and gy[1]["bias_deg_h"] is not None
+    assert gy[1]["axis_error_arcsec"][0] is None and gy[1]["not_determined"] == "scale factor and axis error u"
+    assert gy[1]["bias_deg_h"] is not None
     assert doc["not_determined"] == ["M[1,2]"]
     # the numbers against the bound on the simulated closed-loop flight (computed independently)
     b, s_sk, s_ax = truth_bound
@@ -62,6 +63,7 @@ def test_evaluate_a_unit_per_gyro_heads_latency_and_json(tmp_path, truth_bound):
     np.testing.assert_allclose([g["bias_deg_h"] for g in gy], b.sigma[:4] / DEG_PER_H, rtol=0.03)
     np.testing.assert_allclose([gy[i]["scale_factor_ppm"] for i in ok], s_sk[ok] / PPM, rtol=0.03)
     np.testing.assert_allclose([gy[i]["axis_error_arcsec"] for i in ok], s_ax[ok] / ARCSEC, rtol=0.03)
+    assert gy[1]["axis_error_arcsec"][1] == pytest.approx(s_ax[1, 1] / ARCSEC, rel=0.03)  # gyro 2's v: determined
     np.testing.assert_allclose(doc["star_heads"]["2"]["relative_alignment_arcsec"],
                                [b.sigma_of(f"alpha_2_{a}") / ARCSEC for a in "xyz"], rtol=0.03)
     assert doc["latency_ms"] == pytest.approx(1e3 * b.sigma_of("tau"), rel=0.03)
@@ -96,7 +98,7 @@ def test_a_plan_without_rate_changes_names_the_latency_and_the_gyros(tmp_path):
     out = _flat(res.output)
     assert "latency τ (stated 50 ms): 1σ not determined" in out
     nd = out.split("not determined by this plan (bound near the planning prior): ")[1].split(" note:")[0]
-    assert nd.startswith("gyro 1 scale factor and axis error (M[0,0], M[0,1], M[0,2])")
+    assert nd.startswith("gyro 1 scale factor and both axis errors (M[0,0], M[0,1], M[0,2])")
     assert nd.endswith("latency τ (tau)")
     assert "the latency τ is not determined: it shows only at changes of rate" in out
 

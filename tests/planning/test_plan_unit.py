@@ -30,7 +30,12 @@ def test_the_failed_gyro_is_said_undetermined_and_the_bound_matches_the_flown_da
     ev = evaluate_unit_plan(manoeuvre_list(sc), p, estimate_latency=True)
     # gyro 2 fails at 2160 s, before the turns about body z: its z component is left to the prior
     assert ev["not_determined"] == ["M[1,2]"] and ev["channels_not_determined"] == [2]
-    assert any(n.startswith("gyro 2's axis error and scale factor are not determined") for n in ev["notes"])
+    assert any(n.startswith("gyro 2's scale factor and axis error u are not determined by this plan (it fails")
+               for n in ev["notes"])
+    # axis error v of gyro 2 (v = −x for the row h_2 in the y-z plane) does not touch m_2's z: determined
+    assert ev["scale_not_determined"].tolist() == [False, True, False, False]
+    assert ev["axis_error_not_determined"][1].tolist() == [True, False]
+    assert np.isinf(ev["sigma_axis_error_rad"][1, 0]) and np.isfinite(ev["sigma_axis_error_rad"][1, 1])
     # the batch's σ on the simulated run (tests/calibration/test_joint_redundant.py) sits on this bound
     assert ev["sigma_latency_s"] == pytest.approx(1.43e-3, rel=0.05)
     # without the ±90° pairs at 2 °/s (the paper's sequence alone) the latency's bound is 2.04 ms

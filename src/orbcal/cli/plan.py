@@ -99,11 +99,14 @@ def _print_requirement(req, unit):
 
 def _not_determined_unit(ev):
     """What a unit's plan leaves undetermined, by name (the rule's parameter names in brackets)."""
+    from orbcal.planning.unit import gyro_rows
+
     names = ev["not_determined"]
     out = []
+    rows = {r["gyro"]: r for r in gyro_rows(ev)}
     for i in ev["channels_not_determined"]:
         own = [n for n in names if n == f"b_{i}" or n.startswith(f"M[{i - 1},")]
-        out.append(f"gyro {i} scale factor and axis error ({', '.join(own)})")
+        out.append(f"gyro {i} {rows[i]['not_determined'] or 'row'} ({', '.join(own)})")
     for h in ev["heads_not_determined"]:
         own = [n for n in names if n.startswith(f"alpha_{h}_")]
         out.append(f"head {h} relative alignment ({', '.join(own)})")

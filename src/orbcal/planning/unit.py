@@ -18,6 +18,7 @@ needed (a constant-rate turn cannot tell τ from a rotation about the rate axis,
 import numpy as np
 
 from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul
+from orbcal.calibration.gyro_unit import axis_basis
 from orbcal.calibration.joint.unit import UnitModel, unique_rows
 from orbcal.calibration.joint.unit_bound import unit_bound
 from orbcal.calibration.result import per_gyro_errors
@@ -81,10 +82,19 @@ def predicted_head_fixes(table, t_star, params):
     return ok, [int((~o).sum()) for o in ok]
 
 
+def _undetermined_errors(sk, ax):
+    """``"scale factor and axis error u"``: the per-gyro errors flagged (bool, (bool, bool))."""
+    parts = (["scale factor"] if sk else []) + [f"axis error {a}" for a, f in zip("uv", ax, strict=True) if f]
+    if ax[0] and ax[1]:
+        parts = parts[:1] + ["both axis errors"]
+    return " and ".join(parts)
+
+
 def gyro_rows(ev) -> list:
     """The per-gyro table of an evaluation (JSON-ready, 1σ in datasheet units, ``None`` where
     not determined): ``gyro`` (1-based), ``axis_B``, ``bias_deg_h``, ``bias_rad_s``,
-    ``scale_factor_ppm``, ``axis_error_arcsec`` ``[u, v]``, ``determined``, ``failure_time_s``."""
+    ``scale_factor_ppm``, ``axis_error_arcsec`` ``[u, v]``, ``determined`` (every element of the
+    gyro's row and its bias), ``not_determined`` (which of its errors, or None), ``failure_time_s``."""
     def num(x, nd=4):
         x = float(x)
         return float(f"{x:.{nd}g}") if np.isfinite(x) else None
@@ -97,6 +107,8 @@ def gyro_rows(ev) -> list:
             "scale_factor_ppm": num(ev["sigma_scale_ppm"][i]),
             "axis_error_arcsec": [num(x) for x in ev["sigma_axis_error_arcsec"][i]],
             "determined": (i + 1) not in ev["channels_not_determined"],
+            "not_determined": _undetermined_errors(ev["scale_not_determined"][i],
+                                                   ev["axis_error_not_determined"][i]) or None,
             "failure_time_s": ev["failure_time_s"][i],
         })
     return rows
@@ -162,8 +174,10 @@ def evaluate_unit_plan(manoeuvres, params, *, q_IB0=None, until=None, rrw=None, 
         ``sigma_axis_error_rad``, ``sigma_axis_error_arcsec`` (N, 2); ``sigma_alignment_rad``,
         ``sigma_alignment_arcsec`` ({id: (3,)}); ``latency_estimated``, ``latency_stated_s``,
         ``sigma_latency_s`` (or None); ``prior_ratio``; ``not_determined`` (names);
-        ``channels_not_determined`` (1-based gyros whose bias, axis or scale error is
-        undetermined); ``heads_not_determined`` (ids); ``latency_determined``; ``noise``; ``notes``.
+        ``channels_not_determined`` (1-based gyros with an undetermined element of their row or
+        bias); ``scale_not_determined`` (N,), ``axis_error_not_determined`` (N, 2) (bool: the
+        error's Jacobian reaches an undetermined element); ``heads_not_determined`` (ids);
+        ``latency_determined``; ``noise``; ``notes``.
     """
     from orbcal.planning.evaluate import PITTELKAU_NOTE, _to_segments
 
@@ -187,20 +201,27 @@ def evaluate_unit_plan(manoeuvres, params, *, q_IB0=None, until=None, rrw=None, 
     und = b.undetermined
     cov_M = np.where(np.isfinite(b.cov), b.cov, 0.0)[N:4 * N, N:4 * N]
     _, _, s_sk, s_ax = per_gyro_errors(um.H, um.H, cov_M)
+    # a per-gyro error is undetermined where its Jacobian (at the nominal: ĥ_i for δk_i, u_i and v_i
+    # for the two axis-error angles) reaches an undetermined element of the row m_i
     und_M = und[N:4 * N].reshape(N, 3)
-    bad = np.flatnonzero(und_M.any(axis=1) | und[:N])
-    s_sk[bad] = np.inf
-    s_ax[bad] = np.inf
-    notes = [PITTELKAU_NOTE]
+    u_ax, v_ax, h_ax = axis_basis(um.H)
+    und_sk = ((np.abs(h_ax) > 1e-9) & und_M).any(axis=1) | und[:N]
+    und_ax = np.column_stack([((np.abs(u_ax) > 1e-9) & und_M).any(axis=1),
+                              ((np.abs(v_ax) > 1e-9) & und_M).any(axis=1)]) | und[:N, None]
+    s_sk[und_sk] = np.inf
+    s_ax[und_ax] = np.inf
+    bad = np.flatnonzero(und_sk | und_ax.any(axis=1) | und_M.any(axis=1))
+    notes = [PITTELKAU_NOTE.replace("δΨ is the relative one", "the axis errors are the relative ones")]
     fail = getattr(params, "failure_time", None)
     fail_in = [float(fail[i]) if fail is not None and fail[i] < T else None for i in range(N)]
     for i in bad:
         cols = ", ".join("xyz"[j] for j in np.flatnonzero(und_M[i]))
         why = f" (it fails during the plan, at {fail_in[i]:g} s)" if fail_in[i] is not None else ""
-        what = (f"the component(s) {cols} of its row m_{i + 1} see no rotation while it reads" if cols
-                else "its bias is not determined")
-        notes.append(f"gyro {i + 1}'s axis error and scale factor are not determined by this plan{why}: {what}; "
-                     "its values stay at the prior")
+        cause = (f"the component(s) {cols} of its row m_{i + 1} see no rotation while it reads" if cols
+                 else "its bias is not determined")
+        what = _undetermined_errors(und_sk[i], und_ax[i])
+        notes.append(f"gyro {i + 1}'s {what or 'row'} {'is' if ' and ' not in what and ',' not in what else 'are'} "
+                     f"not determined by this plan{why}: {cause}; the values stay at the prior")
     heads, heads_bad = {}, []
     for k, h in enumerate(um.head_ids[1:]):
         heads[h] = sig[4 * N + 3 * k:4 * N + 3 * k + 3]
@@ -241,6 +262,7 @@ def evaluate_unit_plan(manoeuvres, params, *, q_IB0=None, until=None, rrw=None, 
         "sigma_latency_s": tau, "latency_determined": bool(estimate_latency and not und[-1]),
         "not_determined": [n for n, u in zip(b.names, und, strict=True) if u],
         "channels_not_determined": [int(i) + 1 for i in bad], "heads_not_determined": heads_bad,
+        "scale_not_determined": und_sk, "axis_error_not_determined": und_ax,
         "noise": {"gyro_arw": um.arw.tolist(), "gyro_rrw": um.rrw.tolist(), "star_sigma": um.star_sigma.tolist(),
                   "gyro_hz": hz, "star_hz": float(params.star_hz)},
         "notes": notes,
