@@ -49,7 +49,7 @@ def test_a_triad_through_the_unit_ekf_gives_the_triad_ekf_numbers(output):
     ds = kinematic_dataset(sequence(), rng=np.random.default_rng(3), b_G=[1e-4, -2e-4, 1.5e-4],
                            M=(np.eye(3) + E_TRUE) @ dcm_from_quat(q_BS), q_BS=q_BS, arw=4e-5,
                            star_sigma=[3e-5, 3e-5, 2e-4], output=output)
-    a, u = calibrate_ekf(ds), calibrate_unit_ekf(ds)
+    a, u = calibrate_ekf(ds), calibrate_unit_ekf(ds, jacobian_window_s=1.0)  # the triad EKF's window
     sa = np.sqrt(np.diag(a.covariance))
     np.testing.assert_allclose((_params(u) - _params(a)) / sa, 0.0, atol=1e-3)
     np.testing.assert_allclose(np.sqrt(np.diag(u.covariance)) / sa, 1.0, atol=1e-3)
@@ -60,7 +60,7 @@ def test_the_gauss_markov_bias_as_the_triad_ekf_models_it():
     import orbcal
 
     ds = orbcal.simulate(orbcal.load_scenario("paper"), seed=5)  # meta.json states the GM bias
-    a, u = calibrate_ekf(ds), calibrate_unit_ekf(ds)
+    a, u = calibrate_ekf(ds), calibrate_unit_ekf(ds, jacobian_window_s=1.0)
     assert "gyro_bias_instability" in u.diagnostics["noise"] and len(u.diagnostics["bias_end_G"]) == 3
     sa = np.sqrt(np.diag(a.covariance))
     np.testing.assert_allclose((_params(u) - _params(a)) / sa, 0.0, atol=1e-3)  # the mean bias over the span
@@ -260,3 +260,36 @@ def test_outliers_of_both_heads_are_screened_gated_and_counted():
     assert r2.diagnostics["gated_star_samples"] >= idx.size - 2
     z = (_params(r2) - np.concatenate([b, M.ravel()])) / np.sqrt(np.diag(r2.covariance))
     assert np.all(np.abs(z) < 3.0), z
+
+
+SIX_GYRO = Path(__file__).resolve().parents[2] / "examples" / "units" / "six_gyro.toml"
+
+
+@pytest.mark.skipif(not SIX_GYRO.is_file(), reason="examples/units/six_gyro.toml absent")
+def test_six_gyro_example_closed_loop():
+    """Six FOG gyros (increments, per-gyro ARW, quantised), one head, 0.1 s latency, closed loop:
+    every error inside 3σ, σ on the bound, the EKF on the batch (τ included: the 0.3-s Jacobian
+    window, ``unit_ekf.JACOBIAN_WINDOW_S``)."""
+    import orbcal
+
+    ds = orbcal.simulate(orbcal.load_scenario(str(SIX_GYRO)), seed=6)
+    T = ds.truth
+    r = calibrate_unit_ekf(ds, estimate_latency=True)
+    rb = calibrate_batch(ds, estimate_latency=True)
+
+    def vec(x):
+        return (np.concatenate([_params(x), [x.star_latency_s]]),
+                np.concatenate([np.sqrt(np.diag(x.covariance)), [x.star_latency_s_sigma]]))
+
+    est, sig = vec(r)
+    true = np.concatenate([T.gyro_bias, T.gyro_matrix.ravel(), [T.star_latency_s]])
+    z = (est - true) / sig
+    assert np.all(np.abs(z) < 3.0), z
+    t_mid = 0.5 * (ds.gyro.t[1:] + ds.gyro.t[:-1])  # increments: the bound's rates at the interval midpoints
+    w_B = np.column_stack([np.interp(t_mid, T.t, T.omega_B[:, k]) for k in range(3)])
+    bound = unit_bound(ds, T.gyro_matrix, w_B @ dcm_from_quat(T.q_BS_actual), estimate_latency=True)
+    assert not bound.undetermined.any()
+    ratio = sig / bound.sigma
+    assert np.all((ratio > 1 / 1.2) & (ratio < 1.2)), ratio
+    d = (est - vec(rb)[0]) / sig
+    assert np.all(np.abs(d) < 0.35), d

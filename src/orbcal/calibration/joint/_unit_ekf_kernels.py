@@ -147,7 +147,7 @@ def _flush(P, n, N, Att, Atp, Aq, dT, G, rrw2, lay, gm_tau, gm_sigma2, co, W, V,
 
 
 @jit
-def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, thr2, w_ch, arw2, sig_ch, V0, t_s, q_meas, head,
+def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw2, sig_ch, V0, t_s, q_meas, head,
                     q_SS_nom, var_h, use, rrw2, lay, fpar, b, M, alpha, lat, gs, P,
                     q_pred, q_post, nu_out, nis_out, status, hist_t, hist):
     """One pass of the unit calibration EKF over the whole record (the module docstring).
@@ -158,7 +158,8 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, thr2, w_ch, arw2, s
         interval mean rates (increments), rad/s, 0 where missing.
     pat_int : (Ng−1,) channel pattern of each interval; pat_row : (rows of y,) of each row;
         masks : (P, N) int8 the patterns' channels.
-    yW, yD : (Ng−1, N) the channels' means over the short and long window (rad/s).
+    yW, yD : (Ng−1, N) the channels' means over the short and long window (rad/s); yT the same
+        over the latency column's window.
     thr2 : (P, 3) the Jacobian rate's noise threshold² in S per pattern.
     w_ch, arw2, sig_ch : (N,) least-squares weights, σ_v² (rad²/s), a sample's rate σ (rad/s).
     V0 : (P, N, D) the nominal parity bases (whitened, orthonormal; D ≥ 1, unused for N = 3).
@@ -336,8 +337,12 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, thr2, w_ch, arw2, s
         for k in range(3):
             nu_out[j, k] = nu[k]
         ia = i_al + 3 * (hk - 1) if hk > 0 else -1
-        if i_tau >= 0:  # the latency column's rate: the gyro's own, averaged (no parameter test)
-            p = pat_int[i]
+        if i_tau >= 0:  # the latency column's rate: the gyro's own, averaged (no parameter test), at ts
+            i0 = i if 0.5 * (t_g[i] + t_g[i + 1]) <= ts or i == 0 else i - 1
+            i1 = i0 + 1 if i0 < Ng - 2 else i0
+            m0, m1 = 0.5 * (t_g[i0] + t_g[i0 + 1]), 0.5 * (t_g[i1] + t_g[i1 + 1])
+            f = min(max((ts - m0) / (m1 - m0), 0.0), 1.0) if m1 > m0 else 0.0
+            p = pat_int[i0]
             if gver[p] != ver:
                 gain_into(M, masks[p], w_ch, arw2, Gs[p], GQs[p], A3)
                 gver[p] = ver
@@ -345,8 +350,8 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, thr2, w_ch, arw2, s
                 a2, a3 = 0.0, 0.0
                 for c in range(N):
                     bgc = b[c] + (gs[c] if i_g > 0 else 0.0)
-                    a2 += Gs[p, r, c] * (yW[i, c] - bgc)
-                    a3 += Gs[p, r, c] * (yD[i, c] - bgc)
+                    a2 += Gs[p, r, c] * (yT[i0, c] + f * (yT[i1, c] - yT[i0, c]) - bgc)
+                    a3 += Gs[p, r, c] * (yD[i0, c] + f * (yD[i1, c] - yD[i0, c]) - bgc)
                 oW[r], oD[r] = a2, a3
             jacobian_rate(I3, z3, oW, oD, thr2[p], 0.0, rel2, pq, wt, tmp)
         nis = update_star(P, n, nu, Rk, Ck, ia, wt, i_tau, gate, U3, Kg, dx)

@@ -35,7 +35,13 @@ from orbcal.calibration.result import CalibrationResult
 from orbcal.errors import DatasetError
 from orbcal.estimation.robust import robust_sigma
 
-__all__ = ["UnitKalmanFilter", "calibrate_unit_ekf"]
+__all__ = ["UnitKalmanFilter", "calibrate_unit_ekf", "JACOBIAN_WINDOW_S"]
+
+# s: the window of the Jacobian rate's magnitude and of the latency column's rate (the triad EKF: 1 s).
+# One pass meets each turn with M still unknown: the smoothed rate's error at a turn's corners times
+# that δM is a model error the latency takes up (FOG six-gyro unit, 12 seeds: τ's z −1.06 ± 1.4 with
+# 1 s, −0.25 ± 0.9 with 0.3 s; MEMS redundant unchanged). The batch meets it with δM ≈ 0 (iterated).
+JACOBIAN_WINDOW_S = 0.3
 
 
 def _channel_means(t_g, y, ok, incr, t_eval, window):
@@ -89,11 +95,14 @@ def _nominal_gain(H, mask, w):
 
 class UnitKalmanFilter:
     """The unit calibration Kalman filter (the module docstring). Settings only here; those of
-    :class:`~orbcal.calibration.joint.ekf.CalibrationKalmanFilter`, and ``estimate_latency``."""
+    :class:`~orbcal.calibration.joint.ekf.CalibrationKalmanFilter` (``jacobian_window_s`` 0.3 s
+    here: :data:`JACOBIAN_WINDOW_S`), ``estimate_latency`` and ``latency_window_s`` (the window of
+    the latency column's rate)."""
 
     def __init__(self, *, estimate_latency=False, prior_sigma_b=PRIOR_SIGMA_B, prior_sigma_M=PRIOR_SIGMA_M,
-                 gate_nis=GATE_NIS, screen=True, history_dt=1.0, cov_dt_max=1.0, jacobian_window_s=1.0,
-                 detect_window_s=10.0, shrink_k=4.0, misalignment_process_noise=0.0):
+                 gate_nis=GATE_NIS, screen=True, history_dt=1.0, cov_dt_max=1.0, jacobian_window_s=JACOBIAN_WINDOW_S,
+                 detect_window_s=10.0, shrink_k=4.0, latency_window_s=JACOBIAN_WINDOW_S,
+                 misalignment_process_noise=0.0):
         self.estimate_latency = estimate_latency
         self.prior_sigma_b = prior_sigma_b
         self.prior_sigma_M = prior_sigma_M
@@ -104,6 +113,7 @@ class UnitKalmanFilter:
         self.jacobian_window_s = jacobian_window_s
         self.detect_window_s = detect_window_s
         self.shrink_k = shrink_k
+        self.latency_window_s = latency_window_s
         self.misalignment_process_noise = misalignment_process_noise
 
     def fit(self, ds):
@@ -139,6 +149,8 @@ class UnitKalmanFilter:
         t_mid = 0.5 * (t_g[1:] + t_g[:-1])
         yW, _, _ = _channel_means(t_g, y, ok, incr, t_mid, self.jacobian_window_s)
         yD, cum, cover = _channel_means(t_g, y, ok, incr, t_mid, self.detect_window_s)
+        yT = yW if self.latency_window_s == self.jacobian_window_s else \
+            _channel_means(t_g, y, ok, incr, t_mid, self.latency_window_s)[0]
         sig_d = _detect_noise(t_g, cum, cover, um.arw, self.detect_window_s)
         P_ = masks.shape[0]
         D = max(N - 3, 1)
@@ -164,7 +176,7 @@ class UnitKalmanFilter:
                 rows = np.flatnonzero(um.head == k)
                 q_S = qmul(um.q_meas[rows], qconj(um.q_SS_nom[k]))
                 use[rows] = screen_star(t_g, cum_S, um.t_s[rows], q_S, np.eye(3), np.sqrt(var_S[k]), arw_S)
-        return dict(pat_int=pat_int, pat_row=pat_row, masks=np.ascontiguousarray(masks, np.int8), yW=yW, yD=yD,
+        return dict(pat_int=pat_int, pat_row=pat_row, masks=np.ascontiguousarray(masks, np.int8), yW=yW, yD=yD, yT=yT,
                     thr2=thr2, w=w, sig_ch=sig_ch, V0=V0, D=D, var_h=np.ascontiguousarray(sig**2), use=use,
                     gm=gauss_markov_from_meta(getattr(ds, "meta", None)))
 
@@ -201,7 +213,7 @@ class UnitKalmanFilter:
         fpar = np.array([self.shrink_k**2, JACOBIAN_REL_FLOOR**2, um.tau0, gm[1] if gm else 1.0,
                          gm[0] ** 2 if gm else 0.0, gate, float(self.cov_dt_max), float(self.history_dt)])
         n_hist, n_reinit = _k.run_unit_filter(
-            um.t_g, um.data, inp["pat_int"], inp["pat_row"], inp["masks"], inp["yW"], inp["yD"], inp["thr2"],
+            um.t_g, um.data, inp["pat_int"], inp["pat_row"], inp["masks"], inp["yW"], inp["yD"], inp["yT"], inp["thr2"],
             inp["w"], um.arw**2, inp["sig_ch"], inp["V0"], um.t_s, um.q_meas, um.head, um.q_SS_nom, inp["var_h"],
             inp["use"], np.ascontiguousarray(rrw**2), lay, fpar, b, M, alpha, lat, gs, P, q_pred, q_post, nu, nis,
             status, hist_t, hist)
