@@ -44,6 +44,12 @@ def _write(tmp_path, text, name="s.toml"):
     return p
 
 
+def _builtin_text(name):
+    from importlib import resources
+
+    return (resources.files("orbcal.scenario") / "builtin" / f"{name}.toml").read_text()
+
+
 def test_simulate_writes_the_contract_files(tmp_path):
     sc = _write(tmp_path, SHORT)
     res = runner.invoke(app, ["simulate", str(sc), "--out", str(tmp_path / "d"), "--seed", "4"])
@@ -74,8 +80,12 @@ def test_duration_repeats_the_sequence(tmp_path):
 
 
 @pytest.mark.skipif(not (SHARED / "tools" / "check_dataset.py").exists(), reason="shared/tools absent")
-def test_paper_dataset_passes_the_independent_contract_check(tmp_path):
-    res = runner.invoke(app, ["simulate", "paper", "--out", str(tmp_path / "d")])
+@pytest.mark.parametrize("knowledge", ["truth", "kalman"])
+def test_paper_dataset_passes_the_independent_contract_check(tmp_path, knowledge):
+    """With the onboard filter flying the satellite too (``control.knowledge``): the rows are
+    the sensor models of the motion flown. (The shared tool checks a triad's dataset only.)"""
+    sc = _write(tmp_path, _builtin_text("paper").replace('knowledge = "truth"', f'knowledge = "{knowledge}"'))
+    res = runner.invoke(app, ["simulate", str(sc), "--out", str(tmp_path / "d")])
     assert res.exit_code == 0, res.output
     out = subprocess.run([sys.executable, str(SHARED / "tools" / "check_dataset.py"), str(tmp_path / "d")],
                          capture_output=True, text=True)

@@ -90,10 +90,14 @@ def _proof(folder: Path, gyro_prefix="w"):
     return g, st, truth, meta
 
 
-def test_redundant_noise_off_every_row_is_the_model(tmp_path):
+@pytest.mark.parametrize("knowledge", ["truth", "sensors", "kalman"])
+def test_redundant_noise_off_every_row_is_the_model(tmp_path, knowledge):
+    """Also with the onboard software in the loop (it sees the failed channel's NaN): the
+    written rows are the sensor models of whatever motion the loop flew."""
     d = _quiet(_builtin("redundant"))
     d["gyro"]["failure_time_s"] = {2: 60.0}
     d["simulation"]["duration_s"] = 150.0
+    d["control"]["knowledge"] = knowledge
     res = simulate(build_params(scenario_from_dict(d)), seed=4)
     folder = write_simulation(res, tmp_path / "d")
     g, st, truth, meta = _proof(folder)
