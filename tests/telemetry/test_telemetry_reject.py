@@ -137,6 +137,13 @@ def test_truncated_line_in_valid_row(tmp_path):
     rejects(make(tmp_path, gyro=gyro), "gyro.csv line 6: truncated line (2 of 4 cells)")
 
 
+def test_truncated_line_of_bytes_that_are_not_utf8(tmp_path, capfd):
+    # pyarrow's invalid-row callback cannot decode the row: its traceback must not be printed
+    gyro = replace_line(GYRO_CSV, 6, "@@").encode().replace(b"@@", b"0.4,\xff\xfe")
+    rejects(make(tmp_path, gyro=gyro), "gyro.csv line 6: truncated line (2 of 4 cells)")
+    assert "Traceback" not in capfd.readouterr().err
+
+
 def test_truncated_last_line(tmp_path):
     star = STAR_CSV + "1.2,0.99"  # the file ends mid-row
     rejects(make(tmp_path, star=star), "star.csv line 8: truncated line")

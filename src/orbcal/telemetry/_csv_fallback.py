@@ -14,7 +14,9 @@ anything. Two passes, one rule set (:func:`decide`):
 import csv
 import io
 import re
+import sys
 from collections.abc import Callable
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +27,7 @@ import pyarrow.csv as pa_csv
 from orbcal.errors import DatasetError
 from orbcal.telemetry._tables import VALID, RawTable, format_cell
 
-__all__ = ["decide", "from_arrow_strings", "from_python_csv", "NUMBER", "EMPTY", "TEXT", "ABSENT"]
+__all__ = ["decide", "from_arrow_strings", "from_python_csv", "unraisable_kept", "NUMBER", "EMPTY", "TEXT", "ABSENT"]
 
 NUMBER, EMPTY, TEXT, ABSENT = 0, 1, 2, 3
 # what a number cell is (after trimming blanks): decimal with optional exponent, inf, infinity, nan
@@ -108,6 +110,19 @@ def _one_line(text: str) -> list[str]:
         return [text]
 
 
+@contextmanager
+def unraisable_kept(caught: list):
+    """pyarrow reports an exception raised inside its invalid-row callback (a row that is no
+    UTF-8 text cannot become the row's text) through ``sys.unraisablehook``, which prints a
+    traceback: keep it in ``caught`` instead (the caller refuses the file in one line)."""
+    old = sys.unraisablehook
+    sys.unraisablehook = lambda u: caught.append(u.exc_value)
+    try:
+        yield
+    finally:
+        sys.unraisablehook = old
+
+
 def from_arrow_strings(path: Path, name: str, header: list, names: list, cols: list,
                        has_valid: bool) -> RawTable:
     """pyarrow string pass; raises ``pa.ArrowException`` when it cannot take the file."""
@@ -119,15 +134,19 @@ def from_arrow_strings(path: Path, name: str, header: list, names: list, cols: l
             skipped.append((row.number, row.text))
             return "skip"
 
-        table = pa_csv.read_csv(
-            path,
-            read_options=pa_csv.ReadOptions(use_threads=threads),
-            parse_options=pa_csv.ParseOptions(ignore_empty_lines=False, invalid_row_handler=keep_aside),
-            convert_options=pa_csv.ConvertOptions(
-                column_types={r: pa.string() for r in raw}, include_columns=raw,
-                strings_can_be_null=False, quoted_strings_can_be_null=False, null_values=[],
-            ),
-        )
+        caught = []
+        with unraisable_kept(caught):
+            table = pa_csv.read_csv(
+                path,
+                read_options=pa_csv.ReadOptions(use_threads=threads),
+                parse_options=pa_csv.ParseOptions(ignore_empty_lines=False, invalid_row_handler=keep_aside),
+                convert_options=pa_csv.ConvertOptions(
+                    column_types={r: pa.string() for r in raw}, include_columns=raw,
+                    strings_can_be_null=False, quoted_strings_can_be_null=False, null_values=[],
+                ),
+            )
+        if caught:  # a malformed row that is no UTF-8 text: the standard library's pass names it
+            raise pa.ArrowInvalid(f"a malformed row that is not UTF-8 text ({caught[0]})")
         if all(number is not None for number, _ in skipped):
             break
     n_tab, n_skip = table.num_rows, len(skipped)

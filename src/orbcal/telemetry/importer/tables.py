@@ -13,8 +13,6 @@ anything). Text columns come back as pyarrow string arrays.
 """
 
 import re
-import sys
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +23,7 @@ import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 
 from orbcal.errors import ImportMappingError
+from orbcal.telemetry._csv_fallback import unraisable_kept
 
 __all__ = ["SourceTable", "read_source", "NUMBER_RE"]
 
@@ -171,19 +170,6 @@ def _classify(arr: pa.Array) -> tuple[np.ndarray, np.ndarray]:
     return out, text
 
 
-@contextmanager
-def _unraisable_kept(caught: list):
-    """pyarrow reports an exception raised inside its invalid-row callback (a row that is no
-    UTF-8 text cannot become the row's text) through ``sys.unraisablehook``, which prints a
-    traceback: keep it in ``caught`` instead (the caller refuses the file in one line)."""
-    old = sys.unraisablehook
-    sys.unraisablehook = lambda u: caught.append(u.exc_value)
-    try:
-        yield
-    finally:
-        sys.unraisablehook = old
-
-
 def _not_utf8(data: bytes, path: Path, fkey: str, cut: int):
     try:
         data.decode("utf-8")
@@ -223,7 +209,7 @@ def _read_csv(path: Path, sec, numbers: dict, texts: dict, key: str) -> SourceTa
     table = None
     caught = []
     try:
-        with _unraisable_kept(caught):
+        with unraisable_kept(caught):
             try:
                 table = pa_csv.read_csv(pa.py_buffer(data), read_options=read, parse_options=parse,
                                         convert_options=convert(fast))
