@@ -140,22 +140,34 @@ def redundant_dataset(hours, seed=0):
 
 
 def _timed(ds, **kw):
-    t0 = time.perf_counter()
+    """``(wall s, CPU s, result)`` of one batch calibration."""
+    t0, c0 = time.perf_counter(), time.process_time()
     res = calibrate_batch(ds, **kw)
-    return time.perf_counter() - t0, res
+    return time.perf_counter() - t0, time.process_time() - c0, res
 
 
-def redundant(hours):
+def redundant(hours, repeats=3):
+    """The unit's batch against the triad's, alternated ``repeats`` times (the machine is shared:
+    the best of each, wall and CPU, and the load average before and after)."""
     tri = make_dataset(hours, 0.0, True)
     red, source = redundant_dataset(hours)
     calibrate_batch(make_dataset(0.2, 0.0, True))  # compile outside the timing
     calibrate_batch(redundant_dataset(0.2)[0], estimate_latency=True)
-    t_tri, _ = _timed(tri)
-    t_red, res = _timed(red, estimate_latency=True)
-    print(f"{hours:g} h: triad {tri.gyro.t.size} gyro / {tri.star.t.size} star samples: {t_tri:.2f} s")
+    load0 = os.getloadavg()
+    t_tri, t_red = [], []
+    for _ in range(repeats):
+        w, c, tres = _timed(tri)
+        t_tri.append((w, c))
+        w, c, res = _timed(red, estimate_latency=True)
+        t_red.append((w, c))
+    (wt, ct), (wr, cr) = np.min(t_tri, axis=0), np.min(t_red, axis=0)
+    print(f"load average {load0[0]:.2f} before, {os.getloadavg()[0]:.2f} after (2 cores); best of {repeats}")
+    print(f"{hours:g} h: triad {tri.gyro.t.size} gyro / {tri.star.t.size} star samples: {wt:.2f} s wall, "
+          f"{ct:.2f} s CPU ({tres.diagnostics['iterations']} passes)")
     print(f"  {source}: {red.gyro.t.size} gyro rows x {red.n_gyros} channels, {red.star.t.size} star samples "
-          f"({len(red.star.heads)} heads): {t_red:.2f} s = {t_red / t_tri:.2f} x the triad "
-          f"({res.diagnostics['iterations']} passes)")
+          f"({len(red.star.heads)} heads): {wr:.2f} s wall, {cr:.2f} s CPU = {wr / wt:.2f} x (wall), "
+          f"{cr / ct:.2f} x (CPU) the triad ({res.diagnostics['iterations']} passes, "
+          f"steps {np.array2string(np.array(res.diagnostics['steps_sigma']), precision=3)} σ)")
     print(f"  latency {res.star_latency_s * 1e3:.2f} ms ± {res.star_latency_s_sigma * 1e3:.3f} ms; warnings: "
           + "; ".join(res.warnings))
 
@@ -168,10 +180,12 @@ def redundant_nees(n_seeds):
     import orbcal
 
     sc = orbcal.load_scenario("redundant")
-    nees, zmax, t0 = [], [], time.perf_counter()
+    nees, zmax, zs, t0, cpu = [], [], [], time.perf_counter(), 0.0
     for seed in range(n_seeds):
         ds = orbcal.simulate(sc, seed=seed)
+        c0 = time.process_time()
         r = calibrate_batch(ds, estimate_latency=True)
+        cpu += time.process_time() - c0
         T = ds.truth
         est = np.concatenate([r.bias_G, r.M.ravel(), r.star_heads["2"]["relative_alignment_error"], [r.star_latency_s]])
         true = np.concatenate([T.gyro_bias, T.gyro_matrix.ravel(), T.star_heads[2]["relative_alignment_error"],
@@ -182,11 +196,17 @@ def redundant_nees(n_seeds):
         Ck = C[np.ix_(keep, keep)]
         nees.append(float(e @ np.linalg.solve(Ck, e)))
         zmax.append(float(np.max(np.abs(e) / np.sqrt(np.diag(Ck)))))
+        zs.append(e / np.sqrt(np.diag(Ck)))
         dof_each = int(keep.sum())
     lo, hi = chi2.ppf([0.025, 0.975], dof_each * n_seeds)
     print(f"redundant, {n_seeds} seeds ({time.perf_counter() - t0:.0f} s): NEES summed {np.sum(nees):.1f} "
           f"(95 % interval {lo:.1f}..{hi:.1f}, {dof_each} parameters a run); max |z| per run "
           f"{np.array2string(np.array(zmax), precision=2)}")
+    names = [n for n in r.diagnostics["parameter_names"] if n not in r.diagnostics["undetermined"]]
+    rms = np.sqrt(np.mean(np.array(zs) ** 2, axis=0))
+    print(f"  Gauss-Markov bias modelled: {'gyro_bias_instability' in r.diagnostics['noise']['source']}; "
+          f"calibration CPU {cpu / n_seeds:.2f} s a run; RMS z per parameter: "
+          + ", ".join(f"{n} {z:.2f}" for n, z in zip(names, rms, strict=True)))
 
 
 def main():

@@ -47,7 +47,8 @@ def sequence(angle=6.2, rate=0.02, accel=0.002, hold=60.0, axes=((1, 0, 0), (0, 
 
 def unit_dataset(seed, H_B, M_S, b, *, manoeuvres=None, q_BS=(1.0, 0, 0, 0), mount_error=(0, 0, 0), arw=4e-5,
                  star_sigma=(3e-5, 3e-5, 2e-4), heads=None, tau=0.0, tau_prior=0.0, gyro_hz=10.0, star_hz=5.0,
-                 fail=None, jump=None, as_triad_q_BG=None, with_rates=False, until=None):
+                 fail=None, jump=None, as_triad_q_BG=None, with_rates=False, until=None, outliers=(),
+                 state_noise=True):
     """A dataset of the unit with sensing axes ``H_B`` (N, 3, in B; the nominal) and true
     ``M_S`` (N, 3: rows in the actual reference head frame S), bias ``b`` (N,).
 
@@ -57,6 +58,8 @@ def unit_dataset(seed, H_B, M_S, b, *, manoeuvres=None, q_BS=(1.0, 0, 0, 0), mou
     as_triad_q_BG : give the unit as ``wx, wy, wz`` with this ``q_BG`` (N = 3) instead of axes.
     with_rates : also return the true ``ω_S`` (Ng, 3) at the gyro times.
     until : repeat the manoeuvres until this time (s).
+    outliers : star rows (indices in time order) rotated by 0.05 rad about a random axis.
+    state_noise : False: meta.json states no ARW and no star σ (of any head).
     """
     rng = np.random.default_rng(seed)
     table = build_segments(manoeuvres or sequence(), np.array([1.0, 0, 0, 0]), until=until)
@@ -97,6 +100,9 @@ def unit_dataset(seed, H_B, M_S, b, *, manoeuvres=None, q_BS=(1.0, 0, 0, 0), mou
     t_s = t_all[order] + tau
     q_all = np.concatenate(rows_q)[order]
     h_all = np.concatenate(rows_h)[order]
+    for k in outliers:
+        axis = rng.standard_normal(3)
+        q_all[k] = qmul(q_all[k], quat_exp(0.05 * axis / np.linalg.norm(axis)))
     kw = {}
     if as_triad_q_BG is not None:
         kw["q_BG"] = np.asarray(as_triad_q_BG, float)
@@ -105,6 +111,10 @@ def unit_dataset(seed, H_B, M_S, b, *, manoeuvres=None, q_BS=(1.0, 0, 0, 0), mou
     if heads:
         kw["head"] = h_all
         kw["star_heads"] = star_heads
-    ds = Dataset.from_arrays(t_g, t_s, sign_continuous(q_all), omega_G=y, q_BS=q_BS, gyro_arw=arw,
-                             star_sigma=sig0, star_latency_s=tau_prior, **kw)
+    if not state_noise and star_heads:
+        star_heads = {h: {"q_BS": e["q_BS"]} for h, e in star_heads.items()}
+        kw["star_heads"] = star_heads
+    ds = Dataset.from_arrays(t_g, t_s, sign_continuous(q_all), omega_G=y, q_BS=q_BS,
+                             gyro_arw=arw if state_noise else None, star_sigma=sig0 if state_noise else None,
+                             star_latency_s=tau_prior, **kw)
     return (ds, w_S) if with_rates else ds

@@ -47,10 +47,11 @@ def test_every_parameter_within_3_sigma_and_on_the_bound(run):
 
 def test_the_failed_gyro_is_detected_within_a_second(run):
     ds, r = run
+    t_fail = float(orbcal.load_scenario("redundant").gyro.failure_time_s[2])  # the scenario's, whatever it is today
     stops = [f for f in r.diagnostics["faults"] if f["kind"] == "stopped"]
     assert [f["channel"] for f in stops] == [1]  # gyro 2 (the scenario counts from 1)
-    assert 0.0 <= stops[0]["t"] - 1790.0 <= 1.0
-    assert any(w.startswith("parity: gyro 2 stopped at t = 1790.1") for w in r.warnings)
+    assert 0.0 <= stops[0]["t"] - t_fail <= 1.0
+    assert any(w.startswith(f"parity: gyro 2 stopped at t = {stops[0]['t']:.3f}") for w in r.warnings)
     assert [f for f in r.diagnostics["faults"] if f["kind"] == "parity"] == []  # no false alarm
     assert r.diagnostics["parity"]["normalised_rms"][0] == pytest.approx(1.0, abs=0.1)
 

@@ -131,3 +131,50 @@ def test_six_gyros_two_heads_and_a_jumping_gyro_against_truth_and_bound():
     assert bound.names[int(np.flatnonzero(~det)[0])] == "M[4,2]"  # no turn about z before the jump
     ratio = sig[det] / bound.sigma[det]
     assert np.all((ratio > 1 / 1.2) & (ratio < 1.2)), ratio
+
+
+def _pyramid_two_heads(seed=0, **kw):
+    H = cone(4)
+    rng = np.random.default_rng(seed)
+    M, b = perturb(H, rng), rng.normal(0, 1e-4, 4)
+    ds = unit_dataset(seed + 1, H, M, b, heads={1: (Q_HEAD_1, ALPHA_1, (3e-5, 3e-5, 2e-4))}, **kw)
+    return ds, np.concatenate([b, M.ravel(), ALPHA_1])
+
+
+def _with_alignment(r):
+    est = np.concatenate([_params(r), r.star_heads["1"]["relative_alignment_error"]])
+    sig = np.concatenate([np.sqrt(np.diag(r.covariance)), r.star_heads["1"]["relative_alignment_error_sigma"]])
+    return est, sig
+
+
+def test_gross_star_outliers_of_both_heads_are_screened_before_the_first_pass():
+    # the first sample of each head and a few more of each are 0.05 rad off (1000-10000 σ)
+    clean, true = _pyramid_two_heads()
+    heads = np.asarray(clean.star.head_ids())
+    bad = np.concatenate([np.flatnonzero(heads == h)[[0, 1, 500, 2000, 2001, 4000]] for h in (0, 1)])
+    ds, _ = _pyramid_two_heads(outliers=bad)
+    r, c = calibrate_batch(ds), calibrate_batch(clean)
+    est, sig = _with_alignment(r)
+    est_c, _ = _with_alignment(c)
+    assert np.all(np.abs(est - true) / sig < 3.0)
+    assert np.all(np.abs(est - est_c) / sig < 0.05)  # the 12 outliers took nothing with them
+    assert r.diagnostics["rejected_star_samples"] >= bad.size
+    status = r.diagnostics["star_status"]
+    assert np.all(status[bad] != 1)  # none of them was used
+
+
+def test_star_sigma_of_each_head_and_the_arw_estimated_when_meta_is_silent():
+    stated, true = _pyramid_two_heads(seed=3)
+    silent, _ = _pyramid_two_heads(seed=3, state_noise=False)
+    r, s = calibrate_batch(silent), calibrate_batch(stated)
+    est, sig = _with_alignment(r)
+    est_s, sig_s = _with_alignment(s)
+    noise = r.diagnostics["noise"]
+    # the re-estimated σ per head against the simulated (3e-5, 3e-5, 2e-4): within 5 %
+    np.testing.assert_allclose(np.asarray(noise["star_sigma"]) / [3e-5, 3e-5, 2e-4], 1.0, atol=0.05)
+    np.testing.assert_allclose(np.asarray(noise["gyro_arw"]) / 4e-5, 1.0, atol=0.05)
+    assert noise["gyro_rrw"] == [0.0] * 4 and "gyro_rrw_fit" in noise["source"]  # no walk in these data
+    assert np.all(np.abs(est - true) / sig < 3.0)
+    np.testing.assert_allclose(sig / sig_s, 1.0, atol=0.05)  # as good as with the levels stated
+    assert np.all(np.abs(est - est_s) / sig_s < 0.3)
+    assert any("noise levels estimated" in w for w in r.warnings)

@@ -5,7 +5,12 @@ gyro-integrated attitude, the attitude error folded in at every star sample, con
 parameters), for N gyro channels, K tracker heads and an optional latency. Error state
 (resolved in the reference head's frame S)::
 
-    x = [δθ (3), δb (N), vec δM (3N, row-major), δα_1 … δα_{K−1} (3 each), δτ (0/1), δs (N or 0)]
+    x = [δθ (3), δb (N), vec δM (3N, row-major), δα_1 … δα_{K−1} (3 each), δτ (0/1), δs (N or 0),
+         δg (N or 0)]
+
+``s = ∫ (b + g) dt`` per gyro when the bias walks (RRW) or has a Gauss-Markov term ``g`` (one
+first-order Markov state per gyro, as the simulator makes it: ``steps.gm_coefficients`` gives
+its exact step; ``θ`` sees ``b + g`` through ``−G``, ``s' = s + dT b + ℓ g``, ``g' = e g``).
 
 Gyro (``ω* = M ω_S + b + n``, channel noise σ_i): over a gyro interval with usable
 channels ``c``, the least-squares rate is ``ω̂ = G (ω*_c − b_c)``, ``G = (M_cᵀ W M_c)⁻¹ M_cᵀ W``
@@ -34,7 +39,31 @@ from orbcal.calibration.joint import steps as _s
 from orbcal.calibration.joint.status import ACCEPTED, INIT, REJECTED
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 
-__all__ = ["unit_pass"]
+__all__ = ["unit_pass", "corrected_rates"]
+
+
+@jit
+def corrected_rates(data, b, Gs, pat, rate, w_a, w_b, w_mid):
+    """``ω̂_S = G_p (ω* − b)`` at the start and end of every gyro interval (``w_a``, ``w_b``,
+    (Ng−1, 3)) and their mean ``w_mid``: a rate gyro's samples i and i+1, an integrating
+    gyro's interval mean rate for both. ``data`` (Ng or Ng−1, N) is 0 where a channel is
+    missing; ``Gs[pat[i]]`` has a zero column there."""
+    N = data.shape[1]
+    for i in range(pat.shape[0]):
+        p = pat[i]
+        for k in range(3):
+            a = 0.0
+            e = 0.0
+            for c in range(N):
+                g = Gs[p, k, c]
+                a += g * (data[i, c] - b[c])
+                if rate:
+                    e += g * (data[i + 1, c] - b[c])
+            if not rate:
+                e = a
+            w_a[i, k] = a
+            w_b[i, k] = e
+            w_mid[i, k] = 0.5 * (a + e)
 
 
 @jit
@@ -77,104 +106,148 @@ def _substep(w0, w1, wj, h, G, GQ, N, Att, Atp, Aq, phi, C, A, T3, Tp):
 
 
 @jit
-def _predict(P, x, n, N, i_s, Att, Atp, Aq, dT, rrw2, G, W, V):
-    """``x ← Φ x``, ``P ← Φ P Φᵀ + Q``: only the rows/columns of δθ (and δs) change.
+def _phi_rows(v, out, Att, Atp, N, ns, ng, i_s, i_g, dT, co):
+    """The changed rows of ``Φ`` (δθ, then δs, then δg) applied to the vector ``v`` (n,) into ``out``:
+    ``θ' = Att θ + Atp [δb, vec δM] + c Atp_b δg``, ``s' = s + dT δb + ℓ δg``, ``g' = e δg``
+    (the three θ rows accumulated side by side: independent sums, not one long chain)."""
+    v0, v1, v2 = v[0], v[1], v[2]
+    t0 = Att[0, 0] * v0 + Att[0, 1] * v1 + Att[0, 2] * v2
+    t1 = Att[1, 0] * v0 + Att[1, 1] * v1 + Att[1, 2] * v2
+    t2 = Att[2, 0] * v0 + Att[2, 1] * v1 + Att[2, 2] * v2
+    for m in range(4 * N):
+        w = v[3 + m]
+        t0 += Atp[0, m] * w
+        t1 += Atp[1, m] * w
+        t2 += Atp[2, m] * w
+    for i in range(ng):
+        w = co[2] * v[i_g + i]
+        t0 += Atp[0, i] * w
+        t1 += Atp[1, i] * w
+        t2 += Atp[2, i] * w
+    out[0], out[1], out[2] = t0, t1, t2
+    _phi_rows_sg(v, out, N, ns, ng, i_s, i_g, dT, co)
 
-    ``W`` (3+N, n) work rows: ``T = Φ_θ P`` and ``T_s = Φ_s P``; ``V`` (3+N, 3+N) the blocks."""
-    npg = 4 * N
-    has_s = i_s > 0
+
+@jit
+def _phi_rows_sg(v, out, N, ns, ng, i_s, i_g, dT, co):
+    """The δs and δg rows of ``Φ`` applied to ``v`` into ``out[3:]``."""
+    for i in range(ns):
+        acc = v[i_s + i] + dT * v[3 + i]
+        if ng > 0:
+            acc += co[1] * v[i_g + i]
+        out[3 + i] = acc
+    for i in range(ng):
+        out[3 + ns + i] = co[0] * v[i_g + i]
+
+
+@jit
+def _integrated_noise(P, iv, js, i, G, q_vv, q_vs, q_ss):
+    """Add the noise of gyro ``i``'s bias-like state at ``iv`` whose integral is the state ``js``
+    and which drives ``δθ = −G ∫``: ``Q_vv, Q_vs, Q_ss``, ``Q_θv = −G_i q_vs``, ``Q_θs = −G_i q_ss``,
+    ``Q_θθ += G_i G_iᵀ q_ss`` (first order in the interval's rotation, as the triad's)."""
+    P[iv, iv] += q_vv
+    P[js, js] += q_ss
+    P[js, iv] += q_vs
+    P[iv, js] += q_vs
     for r in range(3):
-        acc = 0.0
-        for k in range(3):
-            acc += Att[r, k] * x[k]
-        for m in range(npg):
-            acc += Atp[r, m] * x[3 + m]
-        W[0, r] = acc
-    for r in range(3):
-        x[r] = W[0, r]
-    if has_s:
-        for r in range(N):
-            x[i_s + r] += dT * x[3 + r]
-    for r in range(3):
-        for c in range(n):
-            acc = 0.0
-            for k in range(3):
-                acc += Att[r, k] * P[k, c]
-            for m in range(npg):
-                acc += Atp[r, m] * P[3 + m, c]
-            W[r, c] = acc
-    ns = N if has_s else 0
-    if has_s:
-        for r in range(N):
-            for c in range(n):
-                W[3 + r, c] = P[i_s + r, c] + dT * P[3 + r, c]
-    # blocks among the changed rows: V[a, b] = (row a of W) · (row b of Φ)ᵀ
-    for a in range(3 + ns):
+        P[r, iv] -= G[r, i] * q_vs
+        P[iv, r] -= G[r, i] * q_vs
+        P[r, js] -= G[r, i] * q_ss
+        P[js, r] -= G[r, i] * q_ss
         for c in range(3):
-            acc = 0.0
-            for k in range(3):
-                acc += W[a, k] * Att[c, k]
-            for m in range(npg):
-                acc += W[a, 3 + m] * Atp[c, m]
-            V[a, c] = acc
-        for c in range(ns):
-            V[a, 3 + c] = W[a, i_s + c] + dT * W[a, 3 + c]
-    # write back: changed rows against unchanged columns, then the changed block
-    for a in range(3 + ns):
-        ra = a if a < 3 else i_s + a - 3
-        for c in range(3, n):
-            if has_s and c >= i_s:
-                continue
+            P[r, c] += G[r, i] * G[c, i] * q_ss
+
+
+@jit
+def _predict(P, x, n, N, i_s, i_g, Att, Atp, Aq, dT, rrw2, gm_tau, gm_s2, G, W, V, rows, co):
+    """``x ← Φ x``, ``P ← Φ P Φᵀ + Q``: only the rows/columns of δθ (and δs, δg) change.
+
+    ``W`` (nr+1, n): ``T = Φ_r P`` for the nr changed rows (the inner loops run along P's
+    rows); ``V`` (nr, nr) the changed block; ``rows`` (nr,) int their indices; ``co`` (7,): the
+    Gauss-Markov coefficients (``steps.gm_coefficients``) and the ``dT`` they are for."""
+    npg = 4 * N
+    ns = N if i_s > 0 else 0
+    ng = N if i_g > 0 else 0
+    nr = 3 + ns + ng
+    if ng > 0 and dT != co[6]:  # the same interval as the last time: the same coefficients
+        _s.gm_coefficients(dT, gm_tau, 1.0, co)
+        co[6] = dT
+    _phi_rows(x, W[nr], Att, Atp, N, ns, ng, i_s, i_g, dT, co)
+    for a in range(nr):
+        x[rows[a]] = W[nr, a]
+    for r in range(3):
+        a0, a1, a2 = Att[r, 0], Att[r, 1], Att[r, 2]
+        for c in range(n):
+            W[r, c] = a0 * P[0, c] + a1 * P[1, c] + a2 * P[2, c]
+        for m in range(npg):
+            a = Atp[r, m]
+            for c in range(n):
+                W[r, c] += a * P[3 + m, c]
+        for i in range(ng):
+            a = co[2] * Atp[r, i]
+            for c in range(n):
+                W[r, c] += a * P[i_g + i, c]
+    for i in range(ns):
+        for c in range(n):
+            W[3 + i, c] = P[i_s + i, c] + dT * P[3 + i, c]
+        if ng > 0:
+            for c in range(n):
+                W[3 + i, c] += co[1] * P[i_g + i, c]
+    for i in range(ng):
+        for c in range(n):
+            W[3 + ns + i, c] = co[0] * P[i_g + i, c]
+    # the changed block V = Φ_r P Φ_rᵀ = Φ_r Wᵀ: the δθ rows in full, the others by symmetry
+    for a in range(3):
+        _phi_rows(W[a], V[a], Att, Atp, N, ns, ng, i_s, i_g, dT, co)
+    for a in range(3, nr):
+        for r in range(3):
+            V[a, r] = V[r, a]
+        _phi_rows_sg(W[a], V[a], N, ns, ng, i_s, i_g, dT, co)
+    for a in range(nr):
+        ra = rows[a]
+        for c in range(n):
             P[ra, c] = W[a, c]
+        for c in range(n):
             P[c, ra] = W[a, c]
-    for a in range(3 + ns):
-        ra = a if a < 3 else i_s + a - 3
-        for b in range(3 + ns):
-            rb = b if b < 3 else i_s + b - 3
-            P[ra, rb] = 0.5 * (V[a, b] + V[b, a])
+    for a in range(nr):
+        for bq in range(nr):
+            P[rows[a], rows[bq]] = 0.5 * (V[a, bq] + V[bq, a])
     for r in range(3):
         for c in range(3):
             P[r, c] += Aq[r, c]
-    if has_s:
-        for i in range(N):
-            q1 = rrw2[i] * dT
-            q2 = rrw2[i] * dT * dT / 2.0
-            q3 = rrw2[i] * dT * dT * dT / 3.0
-            if q1 == 0.0:
-                continue
-            P[3 + i, 3 + i] += q1
-            P[i_s + i, i_s + i] += q3
-            P[i_s + i, 3 + i] += q2
-            P[3 + i, i_s + i] += q2
-            for r in range(3):
-                # θ = −G ∫ b: Q_θb = −G q2, Q_θs = −G q3, Q_θθ += G diag(q3) Gᵀ
-                P[r, 3 + i] -= G[r, i] * q2
-                P[3 + i, r] -= G[r, i] * q2
-                P[r, i_s + i] -= G[r, i] * q3
-                P[i_s + i, r] -= G[r, i] * q3
-                for c in range(3):
-                    P[r, c] += G[r, i] * G[c, i] * q3
+    for i in range(ns):
+        if rrw2[i] > 0.0:
+            q = rrw2[i]
+            _integrated_noise(P, 3 + i, i_s + i, i, G, q * dT, q * dT * dT / 2.0, q * dT * dT * dT / 3.0)
+    for i in range(ng):
+        q = gm_s2[i]
+        if q > 0.0:
+            _integrated_noise(P, i_g + i, i_s + i, i, G, q * co[3], q * co[4], q * co[5])
 
 
 @jit
 def _update(P, x, n, nu, Rk, Ck, ia, wt, it, gate, do_gate, U, K, out_S, S):
     """Kalman update with ``H = [I, C_k at ia (ia < 0: none), −ω at it (it < 0: none)]`` and the
-    full 3x3 ``Rk``; returns the NIS, or −NIS when ``nu`` (= z − Hx) fails the gate."""
-    for r in range(n):
-        for a in range(3):
-            v = P[r, a]
-            if ia >= 0:
-                v += P[r, ia] * Ck[a, 0] + P[r, ia + 1] * Ck[a, 1] + P[r, ia + 2] * Ck[a, 2]
-            if it >= 0:
-                v -= P[r, it] * wt[a]
-            U[r, a] = v
+    full 3x3 ``Rk``; returns the NIS, or −NIS when ``nu`` (= z − Hx) fails the gate.
+    ``U`` (3, n) = (P Hᵀ)ᵀ and ``K`` (n, 3) are workspaces (the inner loops run along P's rows)."""
+    for a in range(3):
+        for r in range(n):
+            U[a, r] = P[a, r]
+        if ia >= 0:
+            c0, c1, c2 = Ck[a, 0], Ck[a, 1], Ck[a, 2]
+            for r in range(n):
+                U[a, r] += c0 * P[ia, r] + c1 * P[ia + 1, r] + c2 * P[ia + 2, r]
+        if it >= 0:
+            w = wt[a]
+            for r in range(n):
+                U[a, r] -= w * P[it, r]
     for a in range(3):
         for c in range(3):
             v = U[a, c]
             if ia >= 0:
-                v += Ck[a, 0] * U[ia, c] + Ck[a, 1] * U[ia + 1, c] + Ck[a, 2] * U[ia + 2, c]
+                v += Ck[c, 0] * U[a, ia] + Ck[c, 1] * U[a, ia + 1] + Ck[c, 2] * U[a, ia + 2]
             if it >= 0:
-                v -= wt[a] * U[it, c]
+                v -= wt[c] * U[a, it]
             S[a, c] = v
     s00, s11, s22 = S[0, 0] + Rk[0, 0], S[1, 1] + Rk[1, 1], S[2, 2] + Rk[2, 2]
     s01 = 0.5 * (S[0, 1] + S[1, 0]) + Rk[0, 1]
@@ -188,35 +261,35 @@ def _update(P, x, n, nu, Rk, Ck, ia, wt, it, gate, do_gate, U, K, out_S, S):
     if do_gate and nis > gate:
         return -nis
     for r in range(n):
-        K[r, 0] = U[r, 0] * i00 + U[r, 1] * i01 + U[r, 2] * i02
-        K[r, 1] = U[r, 0] * i01 + U[r, 1] * i11 + U[r, 2] * i12
-        K[r, 2] = U[r, 0] * i02 + U[r, 1] * i12 + U[r, 2] * i22
+        u0, u1, u2 = U[0, r], U[1, r], U[2, r]
+        K[r, 0] = u0 * i00 + u1 * i01 + u2 * i02
+        K[r, 1] = u0 * i01 + u1 * i11 + u2 * i12
+        K[r, 2] = u0 * i02 + u1 * i12 + u2 * i22
     for r in range(n):
         x[r] += K[r, 0] * nu[0] + K[r, 1] * nu[1] + K[r, 2] * nu[2]
     for r in range(n):
-        for c in range(r, n):
-            v = P[r, c] - (K[r, 0] * U[c, 0] + K[r, 1] * U[c, 1] + K[r, 2] * U[c, 2])
-            P[r, c] = v
-            P[c, r] = v
+        k0, k1, k2 = K[r, 0], K[r, 1], K[r, 2]
+        for c in range(n):
+            P[r, c] -= k0 * U[0, c] + k1 * U[1, c] + k2 * U[2, c]
     return nis
 
 
 @jit
-def _reinit(P, x, n, Rk):
-    for r in range(n):
-        for c in range(3):
-            P[r, c] = 0.0
-            P[c, r] = 0.0
+def _reinit(P, x, n, Rk, Rd):
+    """``steps.reinit`` with head k's full 3x3 noise ``Rk`` in S (``Rd`` (3,) a workspace)."""
+    for r in range(3):
+        Rd[r] = Rk[r, r]
+    _s.reinit(P, x, n, Rd)
     for r in range(3):
         for c in range(3):
-            P[r, c] = Rk[r, c]
-        x[r] = 0.0
+            if r != c:
+                P[r, c] = Rk[r, c]
 
 
 @jit
 def unit_pass(t_g, w_a, w_b, w_j, pat, Gs, GQs, t_s, q_meas, head, Rh, Ch, w_tau, use, j0, N, n_heads, i_tau,
-              i_s, rrw2, gate, do_gate, cov, x0, P0, n, q_pred, q_post, resets, nu_out, S_out, nis_out, status,
-              x, P):
+              i_s, i_g, rrw2, gm_tau, gm_s2, gate, do_gate, cov, x0, P0, n, q_pred, q_post, resets, nu_out, S_out,
+              nis_out, status, x, P):
     """One forward pass of the linearised filter (the module docstring).
 
     Parameters
@@ -230,8 +303,10 @@ def unit_pass(t_g, w_a, w_b, w_j, pat, Gs, GQs, t_s, q_meas, head, Rh, Ch, w_tau
         Rh, Ch : (K, 3, 3) each head's noise in S and ``C_SS_k``; w_tau : (Ns, 3) ``ω̂_S`` at
         the star instants (for the latency column).
     use, j0 : as ``_batch_kernels.filter_pass``. N : channels; n_heads : K; i_tau : the
-        latency state's index or −1; i_s : the first ``δs`` index or 0 (no random walk);
-        rrw2 : (N,) σ_u² per channel. gate, do_gate, cov : as ``filter_pass``.
+        latency state's index or −1; i_s : the first ``δs`` index or 0 (a constant bias);
+        i_g : the first ``δg`` index or 0 (no Gauss-Markov term); rrw2 : (N,) σ_u² per
+        channel; gm_tau (s), gm_s2 (N,) the Gauss-Markov correlation time and stationary
+        variance per channel ((rad/s)²). gate, do_gate, cov : as ``filter_pass``.
     x0, P0, n : the prior; outputs as ``filter_pass``.
 
     Returns
@@ -245,7 +320,8 @@ def unit_pass(t_g, w_a, w_b, w_j, pat, Gs, GQs, t_s, q_meas, head, Rh, Ch, w_tau
                       nis_out, status)
     if j < 0:
         return 0
-    _reinit(P, x, n, Rh[head[j]])
+    Rd0 = np.zeros(3)
+    _reinit(P, x, n, Rh[head[j]], Rd0)
     status[j] = INIT
     j_init = j
     q = q_meas[j].copy()
@@ -262,9 +338,21 @@ def unit_pass(t_g, w_a, w_b, w_j, pat, Gs, GQs, t_s, q_meas, head, Rh, Ch, w_tau
     A = np.zeros((3, N))
     T3 = np.zeros((3, 3))
     Tp = np.zeros((3, npg))
-    W = np.zeros((3 + N, n))
-    V = np.zeros((3 + N, 3 + N))
-    U = np.zeros((n, 3))
+    ns = N if i_s > 0 else 0
+    ng = N if i_g > 0 else 0
+    nr = 3 + ns + ng
+    W = np.zeros((nr + 1, n))
+    V = np.zeros((nr, nr))
+    rows = np.empty(nr, np.int64)
+    for r in range(3):
+        rows[r] = r
+    for r in range(ns):
+        rows[3 + r] = i_s + r
+    for r in range(ng):
+        rows[3 + ns + r] = i_g + r
+    co = np.zeros(7)
+    co[6] = -1.0
+    U = np.zeros((3, n))
     K = np.zeros((n, 3))
     z = np.zeros(3)
     nu = np.zeros(3)
@@ -320,7 +408,7 @@ def unit_pass(t_g, w_a, w_b, w_j, pat, Gs, GQs, t_s, q_meas, head, Rh, Ch, w_tau
             status[j] = ACCEPTED
             continue
         if dT > 0.0:  # several heads at one instant: nothing to propagate between their samples
-            _predict(P, x, n, N, i_s, Att, Atp, Aq, dT, rrw2, Gs[pat[i_last]], W, V)
+            _predict(P, x, n, N, i_s, i_g, Att, Atp, Aq, dT, rrw2, gm_tau, gm_s2, Gs[pat[i_last]], W, V, rows, co)
         for r in range(3):
             for c in range(3):
                 Att[r, c] = 1.0 if r == c else 0.0
@@ -363,7 +451,7 @@ def unit_pass(t_g, w_a, w_b, w_j, pat, Gs, GQs, t_s, q_meas, head, Rh, Ch, w_tau
                     status[j_init] = REJECTED
                 else:
                     n_reinit += 1
-                _reinit(P, x, n, Rh[hk])
+                _reinit(P, x, n, Rh[hk], Rd0)
                 for k in range(4):
                     q[k] = q_meas[j, k]
                 status[j] = INIT

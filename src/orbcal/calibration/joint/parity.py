@@ -32,7 +32,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import chi2
 
-__all__ = ["parity_basis", "ParityResidual", "parity_residual", "GyroFault", "detect_faults", "fault_warnings"]
+from orbcal._jit import jit
+
+__all__ = ["parity_basis", "ParityResidual", "parity_residual", "GyroFault", "detect_faults", "fault_warnings",
+           "parity_information"]
 
 
 def parity_basis(M):
@@ -273,3 +276,83 @@ def detect_faults(t, omega, M, b=None, ok=None, channel_sigma=None, *, window_s=
 def fault_warnings(faults) -> list:
     """One warning line per fault (time and channel), for ``calibration.json``."""
     return [f.describe() for f in faults]
+
+
+@jit
+def _pattern_sums(data, b, w_j, rate, inv, n_pat, Phi, Y):
+    """Per channel pattern ``p``: ``Phi[p] = Σ φ_k φ_kᵀ`` (4, 4) and ``Y[p] = Σ (ω*_k − b) φ_kᵀ``
+    (N, 4) over the samples of that pattern, ``φ_k = [1, ω̃_k]``; ``ω̃`` at a rate sample is the
+    mean of the Jacobian rates ``w_j`` (Ng−1, 3) of the intervals beside it."""
+    n, N = data.shape
+    m = w_j.shape[0]
+    f = np.empty(4)
+    for p in range(n_pat):
+        for a in range(4):
+            for c in range(4):
+                Phi[p, a, c] = 0.0
+            for c in range(N):
+                Y[p, c, a] = 0.0
+    f[0] = 1.0
+    for k in range(n):
+        if rate:
+            lo = k - 1 if k > 0 else 0
+            hi = k if k < m else m - 1
+            for a in range(3):
+                f[1 + a] = 0.5 * (w_j[lo, a] + w_j[hi, a])
+        else:
+            for a in range(3):
+                f[1 + a] = w_j[k, a]
+        p = inv[k]
+        for a in range(4):
+            for c in range(4):
+                Phi[p, a, c] += f[a] * f[c]
+        for c in range(N):
+            y = data[k, c] - b[c]
+            for a in range(4):
+                Y[p, c, a] += y * f[a]
+
+
+def parity_information(um, M, b, w_j):
+    """The information the gyros' parity equations carry about ``[b, vec M]`` (4N), and its
+    vector, at the linearisation point ``(b, M)``.
+
+    The least-squares rate ``G(ω* − b)`` is what the filter integrates; the rest of the N
+    measurements, the parity ``z_k = uᵀ(ω*_k − b)`` (``u`` the σ-weighted left null space of
+    ``M``'s usable rows, so ``uᵀ M = 0`` and ``z`` has unit covariance), is a direct measurement
+    ``z_k = uᵀ(δb + δM ω_k) + noise`` independent of the filter's (``G Σ u = 0``). With
+    ``φ_k = [1, ω̃_k]`` and per-channel parameters ``[b_i, m_i]`` its information is
+    ``(u uᵀ) ⊗ Σ_k φ_k φ_kᵀ`` and its vector ``u Σ_k z_k φ_kᵀ`` per channel pattern — without it
+    the parity part of ``b`` and ``M`` (``Vᵀ b``, ``Vᵀ M``) would be known to the prior only.
+
+    ``um`` is a :class:`~orbcal.calibration.joint.unit.UnitModel`, ``w_j`` (Ng−1, 3) the
+    Jacobian rate (rad/s, S). Returns ``(J, h)``, shape (4N, 4N) and (4N,), in the layout
+    ``[b, vec M]``.
+    """
+    N = um.N
+    dt = float(np.median(np.diff(um.t_g)))
+    sig = np.maximum(um.arw, 1e-300) / np.sqrt(dt)  # a channel sample's rate noise
+    masks, inv = um.row_masks()
+    Phi, Y = np.empty((len(masks), 4, 4)), np.empty((len(masks), N, 4))
+    _pattern_sums(um.data, np.ascontiguousarray(b, float), np.ascontiguousarray(w_j, float), um.kind == "rate",
+                  np.ascontiguousarray(inv, np.int64), len(masks), Phi, Y)
+    Jc = np.zeros((N, 4, N, 4))
+    hc = np.zeros((N, 4))
+    for p, c in enumerate(masks):
+        d = int(c.sum()) - 3
+        if d <= 0:
+            continue
+        ch = np.flatnonzero(c)
+        U = np.linalg.svd(M[ch] / sig[ch, None], full_matrices=True)[0]
+        u = U[:, 3:] / sig[ch, None]  # (|c|, d)
+        uu = u @ u.T
+        Jc[np.ix_(ch, range(4), ch, range(4))] += uu[:, None, :, None] * Phi[p][None, :, None, :]
+        hc[ch] += uu @ Y[p][ch]
+    perm = np.empty((N, 4), int)
+    perm[:, 0] = np.arange(N)
+    perm[:, 1:] = N + 3 * np.arange(N)[:, None] + np.arange(3)[None, :]
+    J = np.zeros((4 * N, 4 * N))
+    h = np.zeros(4 * N)
+    pi = perm.ravel()
+    J[np.ix_(pi, pi)] = Jc.reshape(4 * N, 4 * N)
+    h[pi] = hc.ravel()
+    return J, h

@@ -27,7 +27,9 @@ import numpy as np
 
 from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul, quat_exp, quat_log, sign_continuous
 from orbcal.calibration.joint import _unit_kernels as _k
+from orbcal.calibration.joint.noise import remaining_rrw
 from orbcal.calibration.joint.parameters import PRIOR_SIGMA_B, PRIOR_SIGMA_M
+from orbcal.calibration.joint.parity import parity_information
 from orbcal.calibration.joint.status import ACCEPTED
 from orbcal.calibration.result import is_triad
 from orbcal.errors import DatasetError
@@ -95,6 +97,18 @@ class UnitModel:
     pat: np.ndarray
     patterns: np.ndarray
     noise_source: dict
+    gm_sigma: np.ndarray | None = None
+    gm_tau: float = 0.0
+    masks: tuple | None = None
+
+    @property
+    def gauss_markov(self):
+        """Whether a Gauss-Markov bias is modelled (``gm_sigma`` (N,) rad/s, ``gm_tau`` s)."""
+        return self.gm_sigma is not None and self.gm_tau > 0.0 and bool(np.any(self.gm_sigma > 0.0))
+
+    def row_masks(self):
+        """``unique_rows(ok)``: the channel patterns of the samples (cached: ``ok`` is fixed)."""
+        return unique_rows(self.ok) if self.masks is None else self.masks
 
     @property
     def N(self):
@@ -143,8 +157,12 @@ def unit_model(ds) -> UnitModel:
     else:
         source["gyro_arw"] = "spec"
     rrw = _per_channel(ds.spec.gyro_rrw, N, "gyro_rrw", source)
-    source["gyro_rrw"] = "spec" if rrw is not None else "assumed 0"
+    source["gyro_rrw"] = "spec" if rrw is not None else "estimated"
     rrw = np.zeros(N) if rrw is None else rrw
+    gm_sigma, gm_tau = _gauss_markov(getattr(ds, "meta", None), N)
+    if gm_sigma is not None:  # the stated RRW holds the GM's short-term equivalent 2σ²/τ: only the rest walks
+        rrw = np.array([remaining_rrw(rrw[i], gm_sigma[i], gm_tau) if gm_sigma[i] > 0 else rrw[i] for i in range(N)])
+        source["gyro_bias_instability"] = "spec"
     star = ds.star
     hid_rows = star.head_ids() if hasattr(star, "head_ids") else np.zeros(len(star.t), np.int64)
     ids = tuple(int(h) for h in np.unique(hid_rows))
@@ -167,7 +185,21 @@ def unit_model(ds) -> UnitModel:
     return UnitModel(t_g, data, ok, g.kind, H, arw, rrw, np.ascontiguousarray(star.t, float),
                      np.ascontiguousarray(star.q_IS, float), head, ids, np.array(q_nom), np.array(sig),
                      float(getattr(ds, "star_latency_s", 0.0) or 0.0), pat, patterns,
-                     source)
+                     source, gm_sigma, gm_tau, unique_rows(ok))
+
+
+def _gauss_markov(meta, N):
+    """``(σ (N,) rad/s, τ_c s)`` of a Gauss-Markov bias stated in ``meta.json``
+    (``gyro_bias_instability``: one value or N, ``gyro_bias_instability_tau_s``), else ``(None, 0)``."""
+    meta = meta or {}
+    s, tau = meta.get("gyro_bias_instability"), meta.get("gyro_bias_instability_tau_s")
+    if s is None or tau is None:
+        return None, 0.0
+    s = _per_channel(s, N, "gyro_bias_instability", None)
+    tau = float(tau)
+    if not np.isfinite(tau) or tau < 0:
+        raise DatasetError(f"meta.json: gyro_bias_instability_tau_s must be finite and >= 0, got {tau}")
+    return (s, tau) if tau > 0 and np.any(s > 0) else (None, 0.0)
 
 
 def unique_rows(ok):
@@ -209,16 +241,11 @@ def _gains(um: UnitModel, M):
 
 
 def _corrected(um: UnitModel, Gs, b):
-    """``ω̂_S`` at the start and end of every interval, (Ng−1, 3) each."""
-    y = um.data - b
-    if um.kind == "rate":
-        ya, yb = y[:-1], y[1:]
-    else:
-        ya = yb = y
-    Gi = Gs[um.pat]  # (Ng−1, 3, N)
-    w_a = np.einsum("kij,kj->ki", Gi, np.where(um.patterns[um.pat], ya, 0.0))
-    w_b = w_a if um.kind != "rate" else np.einsum("kij,kj->ki", Gi, np.where(um.patterns[um.pat], yb, 0.0))
-    return np.ascontiguousarray(w_a), np.ascontiguousarray(w_b)
+    """``ω̂_S`` at the start and end of every interval, (Ng−1, 3) each, and their mean."""
+    m = um.pat.size
+    w_a, w_b, w_mid = np.empty((m, 3)), np.empty((m, 3)), np.empty((m, 3))
+    _k.corrected_rates(um.data, np.ascontiguousarray(b, float), Gs, um.pat, um.kind == "rate", w_a, w_b, w_mid)
+    return w_a, w_b, w_mid
 
 
 def _head_frames(um: UnitModel, alpha):
@@ -234,7 +261,8 @@ def _head_frames(um: UnitModel, alpha):
 @dataclass(frozen=True)
 class UnitPass:
     """One pass: the kernel's per-sample outputs and, with the covariance, the step ``dp`` and
-    the covariance ``cov`` of the parameters ``[b, vec M, α, τ]``, the span (s)."""
+    the covariance ``cov`` of the parameters ``[b, vec M, α, τ]``, the span (s), the final
+    state ``x`` and covariance ``P`` (the layout of :func:`_layout`)."""
 
     q_pred: np.ndarray
     q_post: np.ndarray
@@ -250,33 +278,39 @@ class UnitPass:
     dp: np.ndarray
     cov: np.ndarray
     span: float
+    x: np.ndarray | None = None
+    P: np.ndarray | None = None
 
 
 def _layout(um: UnitModel, latency):
+    """``(n_par, i_tau, i_s, i_g, n)``: the parameters, the latency's index (−1: none), the first
+    ``δs`` (0: a constant bias, no integral) and ``δg`` (0: no Gauss-Markov term), the state size."""
     N, K = um.N, um.K
     n_par = 4 * N + 3 * (K - 1) + (1 if latency else 0)
     i_tau = 3 + 4 * N + 3 * (K - 1) if latency else -1
-    has_rw = bool(np.any(um.rrw > 0))
-    i_s = 3 + n_par if has_rw else 0
-    n = 3 + n_par + (N if has_rw else 0)
-    return n_par, i_tau, i_s, n
+    gm = um.gauss_markov
+    has_s = bool(np.any(um.rrw > 0)) or gm
+    i_s = 3 + n_par if has_s else 0
+    i_g = i_s + N if gm else 0
+    n = 3 + n_par + (N if has_s else 0) + (N if gm else 0)
+    return n_par, i_tau, i_s, i_g, n
 
 
-def run_pass(um: UnitModel, b, M, alpha, tau, latency, prev, prior, gate, cov=True, w_j=None):
+def run_pass(um: UnitModel, b, M, alpha, tau, latency, prev, prior, gate, cov=True, w_j=None, screen=None):
     """One pass of the unit filter at ``(b, M, α, τ)``; ``prev`` the previous pass (its
-    filtered rate gives the Jacobian rate) or None."""
+    filtered rate gives the Jacobian rate) or None; ``screen`` ``(use (Ns,) int8, j0)``: the
+    samples to skip and the one to start from (default: all, the first)."""
     from orbcal.calibration.joint.batch import Linearisation, _jacobian_rates
 
     N = um.N
-    n_par, i_tau, i_s, n = _layout(um, latency)
+    n_par, i_tau, i_s, i_g, n = _layout(um, latency)
     Gs, GQ = _gains(um, M)
-    w_a, w_b = _corrected(um, Gs, b)
-    w_mid = 0.5 * (w_a + w_b)
+    w_a, w_b, w_mid = _corrected(um, Gs, b)
     t_s = um.t_s - (tau - um.tau0)  # the instants at the current latency estimate
     given_wj = w_j is not None
     if not given_wj:
         lin = None if prev is None else Linearisation(prev.w_mid, prev.resets, prev.status)
-        w_j = _jacobian_rates(um.t_g, w_mid, t_s, lin)
+        w_j = _jacobian_rates(um.t_g, w_mid, t_s if prev is None or prev.t_s.size == t_s.size else prev.t_s, lin)
     q_SS, C, R = _head_frames(um, alpha)
     q_meas = qmul(um.q_meas, qconj(q_SS[um.head]))
     q_meas = np.ascontiguousarray(sign_continuous(q_meas))
@@ -294,14 +328,19 @@ def run_pass(um: UnitModel, b, M, alpha, tau, latency, prev, prior, gate, cov=Tr
         x0[i_tau] = -(tau - um.tau0)
     P0 = np.zeros((n, n))
     P0[3:3 + n_par, 3:3 + n_par] = np.diag(prior**2)
+    gm_s2 = np.zeros(N) if um.gm_sigma is None else np.asarray(um.gm_sigma, float) ** 2
+    if i_g:  # the Gauss-Markov term starts stationary
+        P0[i_g:i_g + N, i_g:i_g + N] = np.diag(gm_s2)
     Ns = t_s.size
     q_pred, q_post = np.empty((Ns, 4)), np.empty((Ns, 4))
     resets, nu, S = np.empty((Ns, 3)), np.empty((Ns, 3)), np.empty((Ns, 3))
     nis, status = np.empty(Ns), np.empty(Ns, np.int8)
     x, P = np.empty(n), np.empty((n, n))
+    use, j0 = (np.ones(Ns, np.int8), 0) if screen is None else screen
     n_re = _k.unit_pass(um.t_g, w_a, w_b, np.ascontiguousarray(w_j), um.pat, Gs, GQ, t_s, q_meas, um.head, R, C,
-                        w_tau, np.ones(Ns, np.int8), 0, N, um.K, i_tau, i_s, um.rrw**2, float(gate),
-                        bool(np.isfinite(gate)), cov, x0, P0, n, q_pred, q_post, resets, nu, S, nis, status, x, P)
+                        w_tau, use, int(j0), N, um.K, i_tau, i_s, i_g, um.rrw**2, float(um.gm_tau), gm_s2,
+                        float(gate), bool(np.isfinite(gate)), cov, x0, P0, n, q_pred, q_post, resets, nu, S, nis,
+                        status, x, P)
     idx = np.flatnonzero(status >= ACCEPTED)
     if idx.size < 10:
         raise DatasetError("batch calibration: fewer than 10 star samples inside the gyro coverage")
@@ -311,62 +350,9 @@ def run_pass(um: UnitModel, b, M, alpha, tau, latency, prev, prior, gate, cov=Tr
     if i_s:
         J[0:N, 3:3 + N] = 0.0
         J[0:N, i_s:i_s + N] = np.eye(N) / span
-    return UnitPass(q_pred, q_post, resets, nu, S, nis, status, int(n_re), w_mid, w_j, t_s, J @ x, J @ P @ J.T, span)
-
-
-def parity_information(um: UnitModel, M, b, w_j):
-    """The information the gyros' parity equations carry about ``[b, vec M]`` (4N), and its
-    vector, at the linearisation point ``(b, M)``.
-
-    The least-squares rate ``G(ω* − b)`` is what the filter integrates; the rest of the N
-    measurements, the parity ``z_k = uᵀ(ω*_k − b)`` (``u`` the σ-weighted left null space of
-    ``M``'s usable rows, so ``uᵀ M = 0`` and ``z`` has unit covariance), is a direct measurement
-    ``z_k = uᵀ(δb + δM ω_k) + noise`` independent of the filter's (``G Σ u = 0``). With
-    ``φ_k = [1, ω̃_k]`` and per-channel parameters ``[b_i, m_i]`` its information is
-    ``(u uᵀ) ⊗ Σ_k φ_k φ_kᵀ`` and its vector ``u Σ_k z_k φ_kᵀ`` per channel pattern — without it
-    the parity part of ``b`` and ``M`` (``Vᵀ b``, ``Vᵀ M``) would be known to the prior only.
-
-    Returns ``(J, h)``, shape (4N, 4N) and (4N,), in the layout ``[b, vec M]``.
-    """
-    N = um.N
-    dt = float(np.median(np.diff(um.t_g)))
-    sig = np.maximum(um.arw, 1e-300) / np.sqrt(dt)  # a channel sample's rate noise
-    if um.kind == "rate":
-        wj = np.empty((um.t_g.size, 3))
-        wj[0], wj[-1] = w_j[0], w_j[-1]
-        wj[1:-1] = 0.5 * (w_j[1:] + w_j[:-1])
-    else:
-        wj = w_j
-    phi = np.column_stack([np.ones(wj.shape[0]), wj])
-    y = um.data - b
-    masks, inv = unique_rows(um.ok)
-    Jc = np.zeros((N, 4, N, 4))
-    hc = np.zeros((N, 4))
-    for p, c in enumerate(masks):
-        d = int(c.sum()) - 3
-        if d <= 0:
-            continue
-        ch = np.flatnonzero(c)
-        Mw = M[ch] / sig[ch, None]
-        U = np.linalg.svd(Mw, full_matrices=True)[0]
-        u = U[:, 3:] / sig[ch, None]  # (|c|, d)
-        rows = inv == p
-        F = phi[rows]
-        z = y[np.ix_(rows, ch)] @ u  # (k, d)
-        Phi = F.T @ F
-        Z = z.T @ F  # (d, 4)
-        uu = u @ u.T
-        Jc[np.ix_(ch, range(4), ch, range(4))] += uu[:, None, :, None] * Phi[None, :, None, :]
-        hc[ch] += u @ Z
-    perm = np.empty((N, 4), int)
-    perm[:, 0] = np.arange(N)
-    perm[:, 1:] = N + 3 * np.arange(N)[:, None] + np.arange(3)[None, :]
-    J = np.zeros((4 * N, 4 * N))
-    h = np.zeros(4 * N)
-    pi = perm.ravel()
-    J[np.ix_(pi, pi)] = Jc.reshape(4 * N, 4 * N)
-    h[pi] = hc.ravel()
-    return J, h
+    P = 0.5 * (P + P.T)
+    return UnitPass(q_pred, q_post, resets, nu, S, nis, status, int(n_re), w_mid, w_j, t_s, J @ x, J @ P @ J.T, span,
+                    x, P)
 
 
 def _combine(dp, cov, J, h, scale):

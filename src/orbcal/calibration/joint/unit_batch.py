@@ -10,14 +10,19 @@ and ``b`` then give the parity residual and its fault detection
 """
 
 from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 
+from orbcal.attitude.quaternion import qconj, qmul, quat_log, sign_continuous
+from orbcal.calibration.joint import noise as _n
 from orbcal.calibration.joint.parameters import PRIOR_LIMITED, PRIOR_SIGMA_B, PRIOR_SIGMA_M, undetermined
 from orbcal.calibration.joint.status import ACCEPTED, INIT, REJECTED
 from orbcal.calibration.joint.unit import (
     UnitPass,
     _combine,
+    _gains,
+    _head_frames,
     parity_information,
     run_pass,
     unique_rows,
@@ -26,6 +31,7 @@ from orbcal.calibration.joint.unit import (
     unit_prior,
 )
 from orbcal.calibration.result import CalibrationResult
+from orbcal.estimation.robust import robust_sigma
 
 __all__ = ["fit_unit"]
 
@@ -41,9 +47,10 @@ def fit_unit(ds, *, estimate_latency=False, prior_sigma_b=PRIOR_SIGMA_B, prior_s
     alpha, tau = np.zeros((K - 1, 3)), um.tau0
     log, left_out, jumps = [], [], []
     gate = np.inf if gate_nis is None else float(gate_nis)
+    screen = _screen(um, b, M, alpha, tau, estimate_latency, prior)
+    b, M, alpha, tau, res, converged, um = _noise_stages(um, b, M, alpha, tau, estimate_latency, prior, gate, log,
+                                                         max_iterations, tol_sigma, screen)
     while True:
-        b, M, alpha, tau, res, converged = _gauss_newton(um, b, M, alpha, tau, estimate_latency, prior, gate, log,
-                                                         max_iterations, tol_sigma)
         if N - len(left_out) <= 4:
             break
         new = _isolated_jumps(um, M, b, left_out)
@@ -53,8 +60,10 @@ def fit_unit(ds, *, estimate_latency=False, prior_sigma_b=PRIOR_SIGMA_B, prior_s
             um = _mask_channel(um, f.channel, t0)
             left_out.append((f.channel, t0))
             jumps.append(f)
+        b, M, alpha, tau, res, converged = _gauss_newton(um, b, M, alpha, tau, estimate_latency, prior, gate, log,
+                                                         max_iterations, tol_sigma, screen)
     out = _result(ds, um, b, M, alpha, tau, res, prior, log, converged, estimate_latency, method, gate_nis,
-                  max_iterations)
+                  max_iterations, screen.lost)
     if jumps:  # the masked channels' detections (the masked data show them as stopped instead)
         masked = {ch for ch, _ in left_out}
         keep = [f for f in out.diagnostics["faults"] if not (f["kind"] == "stopped" and f["channel"] in masked)]
@@ -68,6 +77,106 @@ def fit_unit(ds, *, estimate_latency=False, prior_sigma_b=PRIOR_SIGMA_B, prior_s
                                 "fault isolated it)")
     out.diagnostics["left_out"] = [{"channel": ch, "t": t0} for ch, t0 in left_out]
     return out
+
+
+class Screen(NamedTuple):
+    """The pre-screen (as the triad's ``batch.Screen``): ``use`` (Ns,) int8 (0: skipped in the
+    first pass), the starting sample ``j0`` and ``lost``, the samples before it that disagree."""
+
+    use: np.ndarray
+    j0: int
+    lost: int
+
+
+def _chain(res):
+    """``(idx, Π)``: the processed samples and the gyro-only attitude along them (4 each)."""
+    idx = np.flatnonzero(res.status >= ACCEPTED)
+    Pi = np.empty((idx.size, 4))
+    _n._chain(res.q_pred, res.q_post, idx, Pi)
+    return idx, Pi
+
+
+def _screen(um, b, M, alpha, tau, latency, prior, k=10.0) -> Screen:
+    """Pre-screen gross star outliers before the first pass, per head (the triad's test): the
+    star-to-star rotation of a head's consecutive samples against the gyro's, differenced (the
+    slow drift of wrong parameters cancels, an outlier shows); the samples of a difference
+    beyond ``k`` robust σ are skipped, and samples before the start that disagree with it are lost."""
+    res = run_pass(um, b, M, alpha, tau, latency, None, prior, np.inf, cov=False)
+    idx, Pi = _chain(res)
+    q_SS = _head_frames(um, alpha)[0]
+    qm = sign_continuous(qmul(um.q_meas, qconj(q_SS[um.head])))
+    use = np.ones(um.t_s.size, np.int8)
+    s_head, first = np.zeros((um.K, 3)), []
+    for h in range(um.K):
+        m = np.flatnonzero(um.head[idx] == h)
+        if m.size < 4:
+            continue
+        D = qmul(qconj(Pi[m[:-1]]), Pi[m[1:]])
+        r = quat_log(qmul(qconj(D), qmul(qconj(qm[idx[m[:-1]]]), qm[idx[m[1:]]])))
+        e = r[1:] - r[:-1]
+        s_head[h] = np.maximum(robust_sigma(e), 0.1 * um.star_sigma[h])
+        bad = np.any(np.abs(e) > k * s_head[h], axis=1)  # e[u] involves samples u, u+1, u+2 of the head
+        sus = np.zeros(m.size, bool)
+        sus[:-2] |= bad
+        sus[1:-1] |= bad
+        sus[2:] |= bad
+        use[idx[m[sus]]] = 0
+        if (~sus).any():
+            first.append(int(idx[m[~sus][0]]))
+    j0 = min(first) if first else 0
+    m0 = int(np.searchsorted(idx, j0))
+    lost = 0
+    if m0 > 0:  # the samples before the start, against it through the gyro
+        G = qmul(qconj(Pi[:m0]), Pi[m0])
+        rr = quat_log(qmul(qconj(G), qmul(qconj(qm[idx[:m0]]), qm[j0])))
+        lost = int(np.sum(np.any(np.abs(rr) > k * s_head[um.head[idx[:m0]]], axis=1)))
+    return Screen(use, j0, lost)
+
+
+def _noise_stages(um, b, M, alpha, tau, latency, prior, gate, log, max_iterations, tol_sigma, screen):
+    """The Gauss-Newton passes, and, where ``meta.json`` is silent, the star σ of each head and the
+    RRW re-estimated from the residuals and the passes run again (at most three stages, as the
+    triad's: the star σ while it changes by more than 2 %, the RRW after the first)."""
+    est_star = [h for h in range(um.K) if um.noise_source.get(f"star_sigma_{um.head_ids[h]}") == "estimated"]
+    est_rrw = um.noise_source.get("gyro_rrw") == "estimated" and not um.gauss_markov
+    prev = None
+    for stage in range(1, 4):
+        b, M, alpha, tau, res, converged = _gauss_newton(um, b, M, alpha, tau, latency, prior, gate, log,
+                                                         max_iterations, tol_sigma, screen, prev)
+        if stage == 3 or not (est_star or est_rrw):
+            break
+        prev, changed = res, False
+        idx, Pi = _chain(res)
+        q_SS, C, _ = _head_frames(um, alpha)
+        Gs, GQ = _gains(um, M)
+        p0 = int(np.bincount(um.pat).argmax())  # the most common channel pattern
+        dt = float(np.median(np.diff(um.t_g)))
+        sig = um.star_sigma.copy()
+        for h in est_star:
+            m = np.flatnonzero(um.head[idx] == h)
+            Pk = np.ascontiguousarray(qmul(Pi[m], q_SS[h]))  # the gyro's attitude of head h's frame
+            s_h = _n.star_sigma_from_residuals(res.t_s[idx[m]], um.q_meas[idx[m]], Pk, Pk, res.status[idx[m]], 0.0,
+                                               dt, False)
+            if s_h is None:
+                continue
+            if um.kind == "rate":  # the trapezoid shares the gyro sample at the star time (noise.py)
+                s_h = np.sqrt(s_h**2 + np.diag(C[h].T @ GQ[p0] @ C[h]) * dt / 4.0)
+            if np.max(np.abs(s_h / sig[h] - 1.0)) > 0.02:
+                sig[h], changed = s_h, True
+        um = replace(um, star_sigma=sig)
+        if est_rrw and stage == 1:
+            m = np.flatnonzero(um.head[idx] == 0)
+            arw_S = float(np.sqrt(np.trace(GQ[p0]) / 3.0))
+            u_S, q, sq = _n.rrw_from_residuals(res.t_s[idx[m]], um.q_meas[idx[m]], Pi[m], Pi[m], res.status[idx[m]],
+                                               um.star_sigma[0], arw_S, res.span)
+            src = {**um.noise_source, "gyro_rrw_fit": {"rrw_squared": q, "sigma": sq}}
+            um = replace(um, noise_source=src)
+            if u_S > 0:  # the walk in S is G diag(σ_u²) Gᵀ: one σ_u for every channel
+                g2 = float(np.trace(Gs[p0] @ Gs[p0].T) / 3.0)
+                um, changed = replace(um, rrw=np.full(um.N, np.sqrt(q / g2))), True
+        if not changed:
+            break
+    return b, M, alpha, tau, res, converged, um
 
 
 WINDOW_BEFORE_S = 1.0  # a jump detected at t is left out from t − this (the test window's length)
@@ -90,14 +199,45 @@ def _mask_channel(um, ch, t0):
     ok = um.ok.copy()
     ok[t_r >= t0, ch] = False
     patterns, pat = unique_rows(ok[:-1] & ok[1:] if um.kind == "rate" else ok)
-    return replace(um, ok=ok, data=np.ascontiguousarray(np.where(ok, um.data, 0.0)), pat=pat, patterns=patterns)
+    return replace(um, ok=ok, data=np.ascontiguousarray(np.where(ok, um.data, 0.0)), pat=pat, patterns=patterns,
+                   masks=unique_rows(ok))
 
 
-def _gauss_newton(um, b, M, alpha, tau, estimate_latency, prior, gate, log, max_iterations, tol_sigma):
+COARSE_EVERY = 5  # the coarse first pass uses every this many star instants
+COARSE_MIN_SAMPLES = 20_000  # below this many star samples the first pass is a full one
+
+
+def _coarse(um, every=COARSE_EVERY):
+    """``(um with every ``every``-th star instant (all heads' samples at it), their indices)``,
+    or ``(None, None)`` when there are too few samples for a coarse pass to pay."""
+    if um.t_s.size < COARSE_MIN_SAMPLES:
+        return None, None
+    _, inst = np.unique(um.t_s, return_inverse=True)
+    keep = np.flatnonzero(inst.ravel() % every == 0)
+    return replace(um, t_s=um.t_s[keep], q_meas=um.q_meas[keep], head=um.head[keep]), keep
+
+
+def _gauss_newton(um, b, M, alpha, tau, estimate_latency, prior, gate, log, max_iterations, tol_sigma, screen=None,
+                  prev=None):
+    """Gauss-Newton passes from ``(b, M, α, τ)`` until every step of a determined parameter is
+    below ``tol_sigma`` of its σ (the triad's rule; never on the first pass). On long records the
+    first pass, which only brings the far start (thousands of σ) near, runs on a fifth of the
+    star instants (a fifth of the covariance work); every later pass uses all the samples.
+    ``screen``: the pre-screen (its samples skipped in the first pass, its start in every pass);
+    ``prev`` a previous pass to go on from (a later noise stage: no loose first pass)."""
     N, K = um.N, um.K
-    prev, converged = None, False
+    coarse, keep = _coarse(um)
+    use, j0 = (np.ones(um.t_s.size, np.int8), 0) if screen is None else screen[:2]
+    converged = False
     for _ in range(max_iterations):
-        res = run_pass(um, b, M, alpha, tau, estimate_latency, prev, prior, 100.0 * gate if prev is None else gate)
+        if prev is None:  # the first pass: screened, and a loose gate (far from the solution)
+            model, scr = um, (use, j0)
+            if coarse is not None:
+                model, scr = coarse, (np.ascontiguousarray(use[keep]), int(np.searchsorted(keep, j0)))
+            res = run_pass(model, b, M, alpha, tau, estimate_latency, None, prior, 100.0 * gate, screen=scr)
+        else:
+            res = run_pass(um, b, M, alpha, tau, estimate_latency, prev, prior, gate,
+                           screen=(np.ones(um.t_s.size, np.int8), j0))
         if N > 3:
             Jp, hp = parity_information(um, M, b, res.w_j)
             dp, cov = _combine(res.dp, res.cov, Jp, hp, prior)
@@ -123,7 +263,8 @@ def _gauss_newton(um, b, M, alpha, tau, estimate_latency, prior, gate, log, max_
     return b, M, alpha, tau, res, converged
 
 
-def _result(ds, um, b, M, alpha, tau, res: UnitPass, prior, log, converged, latency, method, gate_nis, max_it):
+def _result(ds, um, b, M, alpha, tau, res: UnitPass, prior, log, converged, latency, method, gate_nis, max_it,
+            lost=0):
     from orbcal.calibration.joint import messages as _w
 
     N = um.N
@@ -133,7 +274,7 @@ def _result(ds, um, b, M, alpha, tau, res: UnitPass, prior, log, converged, late
     weak = undetermined(sig, prior)
     status = res.status
     acc = status == ACCEPTED
-    n_rej = int(np.sum(status == REJECTED))
+    n_rej = int(np.sum(status == REJECTED)) + lost
     warnings = []
     weak_names = [n for n, w in zip(names, weak, strict=True) if w]
     if weak_names:

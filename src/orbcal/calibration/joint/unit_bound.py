@@ -99,6 +99,6 @@ def unit_bound_for_result(ds, result) -> UnitBound:
 
     um = unit_model(ds)
     M = np.asarray(result.M, float)
-    w_a, w_b = _corrected(um, _gains(um, M)[0], np.asarray(result.bias_G, float))
-    w, _ = shrink_insignificant(um.t_g, 0.5 * (w_a + w_b))
+    w_mid = _corrected(um, _gains(um, M)[0], np.asarray(result.bias_G, float))[2]
+    w, _ = shrink_insignificant(um.t_g, w_mid)
     return unit_bound(ds, M, w, estimate_latency=result.star_latency_s is not None, um=um)
