@@ -30,6 +30,8 @@ from orbcal.calibration.joint._unit_ekf_steps import (
     parity_basis_into,
     predict,
     rate_forms_into,
+    record,
+    restart_attitude,
     substep,
     update_scalar,
     update_star,
@@ -61,17 +63,6 @@ def _head_frame(hk, q_m, q_SS_nom, alpha, var_h, qS, Ck, Rk, t4a, t4b):
 
 
 @jit
-def _restart_attitude(P, n, Rk):
-    for r in range(n):
-        for c in range(3):
-            P[r, c] = 0.0
-            P[c, r] = 0.0
-    for r in range(3):
-        for c in range(3):
-            P[r, c] = Rk[r, c]
-
-
-@jit
 def _fold(dx, n, lay, q, b, M, alpha, lat, gs, phi):
     """Fold the error state ``dx`` into the nominal and clear it."""
     N, K, i_al, i_tau, i_s, i_g = lay[0], lay[1], lay[2], lay[3], lay[4], lay[5]
@@ -93,17 +84,6 @@ def _fold(dx, n, lay, q, b, M, alpha, lat, gs, phi):
         lat[0] += dx[i_tau]
     for m in range(n):
         dx[m] = 0.0
-
-
-@jit
-def _record(hist, row, b, M, P, N):
-    for c in range(N):
-        hist[row, c] = b[c]
-        hist[row, 4 * N + c] = math.sqrt(max(P[3 + c, 3 + c], 0.0))
-        for k in range(3):
-            m = N + 3 * c + k
-            hist[row, m] = M[c, k]
-            hist[row, 4 * N + m] = math.sqrt(max(P[3 + m, 3 + m], 0.0))
 
 
 @jit
@@ -218,7 +198,7 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
     b0, M0, al0, lat0, gs0, P0 = b.copy(), M.copy(), alpha.copy(), lat.copy(), gs.copy(), P.copy()
     d_lat = lat[0] - tau0 if i_tau >= 0 else 0.0
     _head_frame(head[j], q_meas[j], q_SS_nom, alpha, var_h, qS, Ck, Rk, t4a, t4b)
-    _restart_attitude(P, n, Rk)
+    restart_attitude(P, n, Rk)
     q = qS.copy()
     status[j] = INIT
     j_init = j
@@ -233,7 +213,7 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
     t_hist0 = tc
     t_next = t_hist0 + hist_dt
     hist_t[0] = t_hist0
-    _record(hist, 0, b, M, P, N)
+    record(hist, 0, b, M, P, N)
     n_hist = 1
     i_done = i - 1  # the last interval whose parity was queued
     for j in range(j_init + 1, Ns):
@@ -374,7 +354,7 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
                     P[:, :] = P0
                     ver += 1
                     _head_frame(hk, q_meas[j], q_SS_nom, alpha, var_h, qS, Ck, Rk, t4a, t4b)
-                _restart_attitude(P, n, Rk)
+                restart_attitude(P, n, Rk)
                 q[:] = qS
                 for k in range(4):
                     q_post[j, k] = q[k]
@@ -394,12 +374,12 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
                 q_post[j, k] = q[k]
         if ts >= t_next and n_hist < H - 1:
             hist_t[n_hist] = ts
-            _record(hist, n_hist, b, M, P, N)
+            record(hist, n_hist, b, M, P, N)
             n_hist += 1
             t_next = t_hist0 + hist_dt * (math.floor((ts - t_hist0) / hist_dt + 1e-9) + 1.0)
     gs[2 * N + 1] = t_last
     if hist_t[n_hist - 1] < t_last:
         hist_t[n_hist] = t_last
-        _record(hist, n_hist, b, M, P, N)
+        record(hist, n_hist, b, M, P, N)
         n_hist += 1
     return n_hist, n_reinit

@@ -11,6 +11,8 @@ of a channel pattern ``c``: ``G = (M_cᵀ W M_c)⁻¹ M_cᵀ W`` (3, N; zero col
 ``W = diag σ_i⁻²``; its parity basis ``U`` (N, D): ``Uᵀ M_c = 0``, ``Uᵀ diag(σ²) U = I``.
 """
 
+import math
+
 import numpy as np
 
 from orbcal._jit import jit
@@ -18,7 +20,7 @@ from orbcal.attitude.kernels import coning_increment_into, dcm_exp_neg_into
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 
 __all__ = ["gain_into", "parity_basis_into", "substep", "predict", "update_star", "update_scalar",
-           "rate_forms_into"]
+           "rate_forms_into", "restart_attitude", "record"]
 
 
 @jit
@@ -322,3 +324,27 @@ def update_scalar(P, x, n, idx, hv, nh, z, r, L):
             P[m, c] = v
             P[c, m] = v
     return nu * nu / s
+
+
+@jit
+def restart_attitude(P, n, Rk):
+    """The attitude forgets everything: ``P_θθ = Rk`` (3x3), no correlation with the rest."""
+    for r in range(n):
+        for c in range(3):
+            P[r, c] = 0.0
+            P[c, r] = 0.0
+    for r in range(3):
+        for c in range(3):
+            P[r, c] = Rk[r, c]
+
+
+@jit
+def record(hist, row, b, M, P, N):
+    """History row ``row``: ``b`` (N), vec ``M`` (3N), their σ from ``P``."""
+    for c in range(N):
+        hist[row, c] = b[c]
+        hist[row, 4 * N + c] = math.sqrt(max(P[3 + c, 3 + c], 0.0))
+        for k in range(3):
+            m = N + 3 * c + k
+            hist[row, m] = M[c, k]
+            hist[row, 4 * N + m] = math.sqrt(max(P[3 + m, 3 + m], 0.0))
