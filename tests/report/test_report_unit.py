@@ -16,6 +16,8 @@ def run():
         sc = orbcal.load_scenario("redundant")
     except ScenarioError:
         pytest.skip("the redundant built-in scenario is not in this tree")
+    # the first 1800 s, with gyro 2 failing inside them (the built-in fails it half-way, later)
+    sc = sc.model_copy(update={"gyro": sc.gyro.model_copy(update={"failure_time_s": {2: 1500.0}})})
     ds = orbcal.simulate(sc, seed=2, duration=1800.0)
     return ds, run_methods(ds, ["batch", "paper"], settings={"batch": {"estimate_latency": True}})
 
