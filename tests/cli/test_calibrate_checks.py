@@ -82,9 +82,11 @@ def test_a_silent_meta_json_gets_the_identified_gyro_noise_and_says_so(tmp_path)
     m = json.loads((d / "meta.json").read_text())
     del m["gyro_arw"], m["gyro_rrw"]
     (d / "meta.json").write_text(json.dumps(m))
-    res = runner.invoke(app, ["calibrate", str(d), "--out", str(tmp_path / "cal"), "--no-report", "--no-compare"])
+    res = runner.invoke(app, ["calibrate", str(d), "--out", str(tmp_path / "cal"), "--no-compare"])
     assert res.exit_code == 0, res.output
     assert "identified from the data by the Allan deviation" in res.output
+    page = (tmp_path / "cal" / "report.html").read_text()  # with the identification's Allan figure
+    assert '<figure id="allan">' in page and (tmp_path / "cal" / "figures" / "fig10_allan.png").exists()
     doc = json.loads((tmp_path / "cal" / "calibration.json").read_text())
     assert "gyro_arw" in doc["noise_identification"]
     truth = json.loads((d / "truth.json").read_text())

@@ -59,17 +59,18 @@ def _calibrate_many(datasets, out, method, scheduler, workers):
 
 
 def _identified_noise(ds):
-    """The gyro's noise from the Allan identification where ``meta.json`` is silent (the
-    star σ stays with the estimators' residual fit); ``(dataset, note or None)``."""
+    """The gyro's noise identified from the data where ``meta.json`` is silent (the star σ
+    stays with the estimators' residual fit): ``(dataset, note or None, noise.json document
+    or None)``; the document's Allan figure goes into the report."""
     spec = ds.spec
     if spec.gyro_arw is not None and spec.gyro_rrw is not None:
-        return ds, None
+        return ds, None, None
     from orbcal.sensors.noise_dataset import noise_spec_from_dataset
 
     try:
-        found, _ = noise_spec_from_dataset(ds)
+        found, noise_doc = noise_spec_from_dataset(ds)
     except (DatasetError, ValueError, ArithmeticError) as exc:
-        return ds, f"noise identification not possible ({exc}); the estimators estimate the levels"
+        return ds, f"noise identification not possible ({exc}); the estimators estimate the levels", None
     new, said = {}, []
     if spec.gyro_arw is None and found.gyro_arw is not None:
         new["gyro_arw"] = float(found.gyro_arw)
@@ -78,10 +79,11 @@ def _identified_noise(ds):
         new["gyro_rrw"] = float(found.gyro_rrw)
         said.append(f"gyro_rrw = {found.gyro_rrw:.4g} rad/s²/√Hz")
     if not said:
-        return ds, None
+        return ds, None, noise_doc
     note = ("meta.json states no " + " or ".join(k for k in ("gyro_arw", "gyro_rrw") if k in new)
-            + ": identified from the data by the Allan deviation (orbcal noise, docs/noise.md): " + ", ".join(said))
-    return replace(ds, spec=replace(spec, **new)), note
+            + ": identified from the data by the Allan deviation and the Gauss-Markov likelihood (orbcal noise, "
+            "docs/noise.md): " + ", ".join(said))
+    return replace(ds, spec=replace(spec, **new)), note, noise_doc
 
 
 def _calibrate_one(dataset, out, method, compare, report, checks, estimate_latency=False):
@@ -116,7 +118,7 @@ def _calibrate_one(dataset, out, method, compare, report, checks, estimate_laten
 
         for note in require_conventions(ds).notes:
             console.print(f"note: {note}", markup=False, soft_wrap=True)
-    ds, noise_note = _identified_noise(ds)
+    ds, noise_note, noise_doc = _identified_noise(ds)
     if noise_note:
         console.print(f"note: {noise_note}", markup=False, soft_wrap=True)
     order = [method] + ([m for m in methods if m != method] if compare else [])
@@ -150,7 +152,8 @@ def _calibrate_one(dataset, out, method, compare, report, checks, estimate_laten
     if report:
         from orbcal.report.html import write_report
 
-        write_report(out, dataset=ds, results=results, headline_method=method, provenance=prov)
+        write_report(out, dataset=ds, results=results, headline_method=method, provenance=prov,
+                     noise=noise_doc)
     (Path(out) / "run.json").write_text(json.dumps(prov, indent=2))
     console.print(f"wrote {path}" + (f" and {Path(out) / 'report.html'}" if report else ""), markup=False,
                   soft_wrap=True)
