@@ -79,6 +79,26 @@ def test_chunks_of_any_length_give_the_numbers_of_one_chunk(paper, monkeypatch, 
         assert np.array_equal(value, many.extra[key]), key
 
 
+def test_chunks_carry_the_onboard_state_of_a_unit_losing_a_gyro(monkeypatch):
+    """The onboard software's own state (live channels, their least squares, the next star row
+    to take, the re-acquisition count) carries over a chunk boundary as well."""
+    import tomllib
+    from importlib import resources
+
+    d = tomllib.loads((resources.files("orbcal.scenario") / "builtin" / "redundant.toml").read_bytes().decode())
+    d["manoeuvres"] = d["manoeuvres"][:2]
+    d["simulation"]["duration_s"] = 60.0
+    d["gyro"]["failure_time_s"] = {2: 30.0}
+    p = build_params(scenario_from_dict(d))
+    one = simulate(p, seed=3, knowledge="kalman")
+    monkeypatch.setattr(simulator, "CHUNK_STEPS", 777)
+    many = simulate(p, seed=3, knowledge="kalman")
+    for f in ("gyro", "q_IB", "q_IB_est", "omega_B_est", "torque_B"):
+        assert np.array_equal(getattr(one, f), getattr(many, f), equal_nan=True), f
+    for key, value in one.extra.items():
+        assert np.array_equal(value, many.extra[key]), key
+
+
 def test_records_hold_float64_contiguous_arrays(paper):
     """numba compiles one specialisation for the records the simulator builds."""
     p = _paper_short(paper)
