@@ -286,3 +286,25 @@ quaternion = {{ columns = ["q0", "q1", "q2", "q3"] }}
         assert res.exit_code == 0, res.output
         gyro, star, _ = read_out(tmp_path / "out")
         np.testing.assert_allclose(gyro["t"], [0.1, 0.35, 1.0], rtol=0, atol=1e-12)
+
+
+def test_a_day_of_year_epoch_is_written_to_meta_json_in_its_calendar_form(tmp_path):
+    # the mapping may name its epoch as a day of the year; meta.json, which the dataset reader
+    # and a star.aem take as datetime.fromisoformat does, gets the same instant as a date
+    times = [f"2023-152T00:00:0{k}" for k in range(5)]
+    write_text(tmp_path / "gyro.csv", "time,a,b,c\n" + "".join(f"{s},1e-3,2e-3,3e-3\n" for s in times))
+    write_text(tmp_path / "star.csv", "time,q0,q1,q2,q3\n" + "".join(f"{s},1,0,0,0\n" for s in times))
+    m = write_text(tmp_path / "m.toml", f"""
+[time]
+epoch = "2023-152T00:00:01.5"
+time_system = "GPS"
+[gyro]
+files = ["gyro.csv"]
+time = {{ columns = ["time"], kind = "iso" }}
+channels = ["a", "b", "c"]
+{STAR_ISO}""")
+    res = run_import(m, tmp_path / "out")
+    assert res.exit_code == 0, res.output
+    ds = read_dataset(tmp_path / "out")
+    assert ds.epoch == "2023-06-01T00:00:01.500000000" and ds.meta["time_system"] == "GPS"
+    np.testing.assert_array_equal(ds.gyro.t, np.arange(5) - 1.5)

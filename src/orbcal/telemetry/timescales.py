@@ -44,7 +44,7 @@ import pyarrow.compute as pc
 __all__ = [
     "SCALES", "TIME_SYSTEMS", "GPS_MINUS_TAI_S", "TT_MINUS_TAI_S", "DEFAULT_EPOCH", "Instants", "EpochFields",
     "parse_iso", "parse_instant", "check_fields", "fields_to_instants", "epoch_instant", "elapsed_s",
-    "count_offset_s", "format_epochs", "format_epochs_arrow",
+    "count_offset_s", "format_epochs", "format_epochs_arrow", "format_instant",
 ]
 
 SCALES = ("UTC", "TAI", "TT", "GPS")
@@ -367,7 +367,17 @@ def format_epochs(t: np.ndarray, epoch: str, scale: str, ndp: int = 9) -> list[s
 def format_epochs_arrow(t: np.ndarray, epoch: str, scale: str, ndp: int = 9):
     """Seconds since ``epoch`` (on ``scale``) -> CCSDS time tags ``YYYY-MM-DDThh:mm:ss.fffffffff``
     on ``scale`` (``23:59:60.x`` inside a UTC leap second), a pyarrow string array."""
-    e = epoch_instant(epoch, scale)
+    return _format_from(epoch_instant(epoch, scale), t, scale, ndp)
+
+
+def format_instant(inst: Instants, scale: str, ndp: int = 9) -> str:
+    """One instant (the first of ``inst``) as its calendar time tag on ``scale``
+    (``YYYY-MM-DDThh:mm:ss.fffffffff``): a day-of-year or zoned epoch in its plain form."""
+    return _format_from(inst, np.zeros(1), scale, ndp).to_pylist()[0]
+
+
+def _format_from(e: Instants, t, scale: str, ndp: int):
+    """Seconds ``t`` after the instant ``e`` -> calendar tags on ``scale`` (pyarrow strings)."""
     t = np.asarray(t, dtype=np.float64)
     tai1 = np.full(t.shape, _MJD0 + e.mjd[0])
     tai2 = ((e.sec[0] + (e.frac[0] + np.asarray(e.sub).ravel()[0])) + t) / _DAY_S

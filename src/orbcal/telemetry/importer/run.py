@@ -6,6 +6,7 @@ rad/s/√Hz (ARW), rad/s²/√Hz (RRW) and rad (star σ); times to SI seconds si
 
 import math
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ from orbcal.telemetry.importer.channels import angle_increments, instants_from_l
 from orbcal.telemetry.importer.mapping import ANGLE_UNITS, RATE_UNITS, LoadedMapping, load_mapping
 from orbcal.telemetry.importer.streams import Clock, StreamRows, read_stream
 from orbcal.telemetry.importer.write import write_import
-from orbcal.telemetry.timescales import parse_instant
+from orbcal.telemetry.timescales import format_instant, parse_instant
 from orbcal.units import ARCSEC, DEG_PER_H_PER_SQRT_H, DEG_PER_SQRT_H
 
 __all__ = ["ImportReport", "import_dataset", "import_mapping"]
@@ -190,7 +191,8 @@ def import_dataset(lm: LoadedMapping, out, fmt: str = "parquet") -> ImportReport
     notes = sorted(set(gnotes) | set(snotes))
     if notes:
         counts["notes"] = notes
-    meta = {"epoch": tm.epoch, "time_system": tm.time_system, **gmeta, **smeta, "import": counts}
+    meta = {"epoch": _plain_epoch(tm.epoch, epoch, tm.time_system), "time_system": tm.time_system, **gmeta,
+            **smeta, "import": counts}
     for v in ("gyro_arw", "gyro_rrw"):
         if v in meta and not math.isfinite(meta[v]):
             raise ImportMappingError(f"{lm.path.name}: key gyro: {v} is not finite")
@@ -212,3 +214,14 @@ def import_mapping(mapping_path, out, fmt: str = "parquet", data_dir=None) -> Im
         Resolve the mapping's file globs here instead of in the mapping's folder.
     """
     return import_dataset(load_mapping(mapping_path, data_dir), out, fmt)
+
+
+def _plain_epoch(text: str, epoch, scale: str) -> str:
+    """The epoch for ``meta.json``: as the mapping wrote it when it is plain ISO 8601 (what the
+    dataset reader and a ``star.aem`` take), else its calendar form (a day-of-year date,
+    ``2023-152T00:00:00``, becomes ``2023-06-01T00:00:00.000000000``)."""
+    try:
+        datetime.fromisoformat(text)
+    except ValueError:
+        return format_instant(epoch, scale)
+    return text
