@@ -159,9 +159,8 @@ def redundant():
 
 def test_redundant_within_3_sigma_and_on_the_bound(redundant):
     """Closed loop: four gyros (one fails half-way), two heads, 50 ms latency, a Gauss-Markov bias
-    (``meta.json``): every error inside 3σ. The bound models the bias as a random walk (the
-    stated RRW) and adds the parity information as for a constant bias: it is compared with
-    the EKF run on the same model (the GM keys removed), for ``M``, ``α`` and ``τ``."""
+    (``meta.json``; the batch and the bound model it too): every error inside 3σ, σ on the bound,
+    the one pass on the iterated batch."""
     ds = redundant
     T = ds.truth
     true = np.concatenate([T.gyro_bias, T.gyro_matrix.ravel(), T.star_heads[2]["relative_alignment_error"],
@@ -173,20 +172,15 @@ def test_redundant_within_3_sigma_and_on_the_bound(redundant):
     und = np.array([n in r.diagnostics["undetermined"] for n in r.diagnostics["parameter_names"]])
     assert r.diagnostics["undetermined"] == ["M[1,2]"]  # gyro 2 fails before the turn about body z
     assert np.all(np.abs(z) < 3.0), z
-    meta = {k: v for k, v in ds.meta.items() if not k.startswith("gyro_bias_instability")}
-    rw = calibrate_unit_ekf(dataclasses.replace(ds, meta=meta), estimate_latency=True)
-    est_rw, sig_rw = _full(rw, "2")
-    assert np.all(np.abs((est_rw - true) / sig_rw) < 3.0)
     w_B = np.column_stack([np.interp(ds.gyro.t, T.t, T.omega_B[:, k]) for k in range(3)])
     bound = unit_bound(ds, T.gyro_matrix, w_B @ dcm_from_quat(T.q_BS_actual), estimate_latency=True)
     assert np.array_equal(bound.undetermined, und)
-    rest = ~und & (np.arange(und.size) >= 4)  # M, α, τ
-    ratio = sig_rw[rest] / bound.sigma[rest]
+    ratio = sig[~und] / bound.sigma[~und]
     assert np.all((ratio > 1 / 1.2) & (ratio < 1.2)), ratio
     rb = calibrate_batch(ds, estimate_latency=True)
     est_b, _ = _full(rb, "2")
-    d = (est_rw - est_b) / sig_rw
-    assert np.all(np.abs(d[~und]) < 0.6), d
+    d = (est - est_b) / sig
+    assert np.all(np.abs(d[~und]) < 0.35), d
     assert r.star_latency_s_sigma < 1.2 * bound.sigma_of("tau")
 
 
