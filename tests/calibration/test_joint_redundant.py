@@ -65,3 +65,13 @@ def test_the_files_crlb_block_along_the_estimated_rates(run):
     sb = np.array(c["gyro_bias_sigma"], float)
     np.testing.assert_allclose(r.bias_sigma / sb, 1.0, atol=0.01)
     assert c["star_latency_s_sigma"] == pytest.approx(r.star_latency_s_sigma, rel=0.01)
+
+
+def test_the_gauss_markov_bias_is_modelled_per_gyro(run):
+    ds, r = run
+    noise = r.diagnostics["noise"]
+    assert noise["source"]["gyro_bias_instability"] == "spec"
+    np.testing.assert_allclose(noise["gyro_bias_instability"], [ds.meta["gyro_bias_instability"]] * 4)
+    assert noise["gyro_bias_instability_tau_s"] == ds.meta["gyro_bias_instability_tau_s"]
+    # meta.json's gyro_rrw is the GM's short-term equivalent 2σ²/τ: nothing is left to walk
+    assert noise["gyro_rrw"] == [0.0] * 4

@@ -16,9 +16,11 @@ An orthogonal triad with every channel present, one head and no latency goes thr
 triad's own code (:class:`~orbcal.calibration.joint.batch.BatchCalibrator`): its numbers
 are exactly those of before. This module is its generalisation, not a replacement.
 
-Not (yet) done here, unlike the triad: the pre-screen of gross star outliers before the first
-pass (the first pass gates at 100 × ``gate_nis``), the re-estimation of the star σ and the RRW
-from the residuals (stated values, or provisional ones from the data, are used).
+A Gauss-Markov bias stated in ``meta.json`` (``gyro_bias_instability``, one value or N, and
+``gyro_bias_instability_tau_s``) is one first-order Markov state per gyro (``UnitModel.gm_sigma``,
+``gm_tau``); the stated RRW then holds its short-term equivalent and only the rest walks. The
+pre-screen and the noise levels re-estimated from the residuals are
+:mod:`~orbcal.calibration.joint.unit_batch`'s.
 """
 
 from dataclasses import dataclass
@@ -307,7 +309,9 @@ def run_pass(um: UnitModel, b, M, alpha, tau, latency, prev, prior, gate, cov=Tr
     Gs, GQ = _gains(um, M)
     w_a, w_b, w_mid = _corrected(um, Gs, b)
     t_s = um.t_s - (tau - um.tau0)  # the instants at the current latency estimate
-    given_wj = w_j is not None
+    given_wj = w_j is not None or not cov  # without the covariance no Jacobian is used
+    if w_j is None and not cov:
+        w_j = w_mid
     if not given_wj:
         lin = None if prev is None else Linearisation(prev.w_mid, prev.resets, prev.status)
         w_j = _jacobian_rates(um.t_g, w_mid, t_s if prev is None or prev.t_s.size == t_s.size else prev.t_s, lin)
@@ -317,8 +321,9 @@ def run_pass(um: UnitModel, b, M, alpha, tau, latency, prev, prior, gate, cov=Tr
     t_mid = 0.5 * (um.t_g[1:] + um.t_g[:-1])
     # the latency column's rate: the gyro's own (averaged), not the filtered rate, whose star-noise
     # corrections at the very samples would correlate with their innovations (errors in variables)
-    w_t = w_j if given_wj else _jacobian_rates(um.t_g, w_mid, t_s, None)
-    w_tau = np.ascontiguousarray(np.column_stack([np.interp(t_s, t_mid, w_t[:, k]) for k in range(3)]))
+    w_t = w_j if given_wj or prev is None else _jacobian_rates(um.t_g, w_mid, t_s, None)  # the same without prev
+    w_tau = np.zeros((t_s.size, 3)) if not cov else np.ascontiguousarray(
+        np.column_stack([np.interp(t_s, t_mid, w_t[:, k]) for k in range(3)]))
     x0 = np.zeros(n)
     x0[3:3 + N] = -b
     x0[3 + N:3 + 4 * N] = (um.H - M).ravel()

@@ -7,6 +7,10 @@ attitude at the current ``(b, M, α, τ)``, adds the gyros' parity information
 converged when every step of a determined parameter is below ``tol_sigma`` of its σ. For N > 3 the calibrated ``M``
 and ``b`` then give the parity residual and its fault detection
 (:mod:`~orbcal.calibration.joint.parity`): a fault is a warning with its time and channel.
+
+As the triad's: gross star outliers are pre-screened per head before the first pass
+(:func:`_screen`), and where ``meta.json`` is silent each head's star σ and the RRW are
+re-estimated from the residuals and the passes run again (:func:`_noise_stages`).
 """
 
 from dataclasses import replace
@@ -322,6 +326,9 @@ def _result(ds, um, b, M, alpha, tau, res: UnitPass, prior, log, converged, late
         "star_time": res.t_s, "star_head": um.head, "star_status": res.status, "head_ids": list(um.head_ids),
         "prior": {"sigma_b": float(prior[0]), "sigma_M": float(prior[N])},
     }
+    if um.gauss_markov:
+        diag["noise"]["gyro_bias_instability"] = um.gm_sigma.tolist()
+        diag["noise"]["gyro_bias_instability_tau_s"] = um.gm_tau
     if parity is not None:
         diag["parity"] = parity
     out = CalibrationResult(method, b, M, cov[:4 * N, :4 * N], None, warnings=warnings, diagnostics=diag,

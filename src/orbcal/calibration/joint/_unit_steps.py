@@ -1,0 +1,260 @@
+"""Numba step kernels of the unit batch filter (``_unit_kernels.unit_pass`` calls them; the
+equations are in its docstring): the corrected rates, one gyro step accumulated into the
+transition over a star interval, the structured covariance prediction (only the rows and
+columns of δθ, δs and δg change), the Kalman update with ``H = [I, C_k, −ω]`` and a full 3x3
+``R``, the attitude restart. The generalisation of ``steps.py`` to N channels, several heads,
+the latency and a Gauss-Markov bias per gyro.
+"""
+
+import numpy as np
+
+from orbcal._jit import jit
+from orbcal.attitude.kernels import coning_increment_into, dcm_exp_neg_into
+from orbcal.calibration.joint import steps as _s
+from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
+
+__all__ = ["corrected_rates", "substep", "predict", "update", "reinit"]
+
+
+@jit
+def corrected_rates(data, b, Gs, pat, rate, w_a, w_b, w_mid):
+    """``ω̂_S = G_p (ω* − b)`` at the start and end of every gyro interval (``w_a``, ``w_b``,
+    (Ng−1, 3)) and their mean ``w_mid``: a rate gyro's samples i and i+1, an integrating
+    gyro's interval mean rate for both. ``data`` (Ng or Ng−1, N) is 0 where a channel is
+    missing; ``Gs[pat[i]]`` has a zero column there."""
+    N = data.shape[1]
+    for i in range(pat.shape[0]):
+        p = pat[i]
+        for k in range(3):
+            a = 0.0
+            e = 0.0
+            for c in range(N):
+                g = Gs[p, k, c]
+                a += g * (data[i, c] - b[c])
+                if rate:
+                    e += g * (data[i + 1, c] - b[c])
+            if not rate:
+                e = a
+            w_a[i, k] = a
+            w_b[i, k] = e
+            w_mid[i, k] = 0.5 * (a + e)
+
+
+@jit
+def substep(w0, w1, wj, h, G, GQ, N, Att, Atp, Aq, phi, C, A, T3, Tp):
+    """Accumulate one gyro step into ``Att`` (3x3), ``Atp`` (3x4N), ``Aq`` (3x3)."""
+    coning_increment_into(w0, w1, h, phi)
+    dcm_exp_neg_into(phi, C)
+    # A = −h (I − [φ×]/2) G   (3 x N)
+    for c in range(N):
+        m0, m1, m2 = G[0, c], G[1, c], G[2, c]
+        A[0, c] = -h * (m0 - 0.5 * (-phi[2] * m1 + phi[1] * m2))
+        A[1, c] = -h * (m1 - 0.5 * (phi[2] * m0 - phi[0] * m2))
+        A[2, c] = -h * (m2 - 0.5 * (-phi[1] * m0 + phi[0] * m1))
+    for r in range(3):
+        for c in range(3):
+            T3[r, c] = C[r, 0] * Att[0, c] + C[r, 1] * Att[1, c] + C[r, 2] * Att[2, c]
+    for r in range(3):
+        for c in range(3):
+            Att[r, c] = T3[r, c]
+    npg = 4 * N
+    for r in range(3):
+        for c in range(npg):
+            Tp[r, c] = C[r, 0] * Atp[0, c] + C[r, 1] * Atp[1, c] + C[r, 2] * Atp[2, c]
+    for r in range(3):
+        for i in range(N):
+            a = A[r, i]
+            if a != 0.0:
+                Tp[r, i] += a
+                Tp[r, N + 3 * i] += a * wj[0]
+                Tp[r, N + 3 * i + 1] += a * wj[1]
+                Tp[r, N + 3 * i + 2] += a * wj[2]
+        for c in range(npg):
+            Atp[r, c] = Tp[r, c]
+    for r in range(3):
+        for c in range(3):
+            T3[r, c] = C[r, 0] * Aq[0, c] + C[r, 1] * Aq[1, c] + C[r, 2] * Aq[2, c]
+    for r in range(3):
+        for c in range(3):
+            Aq[r, c] = T3[r, 0] * C[c, 0] + T3[r, 1] * C[c, 1] + T3[r, 2] * C[c, 2] + h * GQ[r, c]
+
+
+@jit
+def _phi_rows(v, out, Att, Atp, N, ns, ng, i_s, i_g, dT, co):
+    """The changed rows of ``Φ`` (δθ, then δs, then δg) applied to the vector ``v`` (n,) into ``out``:
+    ``θ' = Att θ + Atp [δb, vec δM] + c Atp_b δg``, ``s' = s + dT δb + ℓ δg``, ``g' = e δg``
+    (the three θ rows accumulated side by side: independent sums, not one long chain)."""
+    v0, v1, v2 = v[0], v[1], v[2]
+    t0 = Att[0, 0] * v0 + Att[0, 1] * v1 + Att[0, 2] * v2
+    t1 = Att[1, 0] * v0 + Att[1, 1] * v1 + Att[1, 2] * v2
+    t2 = Att[2, 0] * v0 + Att[2, 1] * v1 + Att[2, 2] * v2
+    for m in range(4 * N):
+        w = v[3 + m]
+        t0 += Atp[0, m] * w
+        t1 += Atp[1, m] * w
+        t2 += Atp[2, m] * w
+    for i in range(ng):
+        w = co[2] * v[i_g + i]
+        t0 += Atp[0, i] * w
+        t1 += Atp[1, i] * w
+        t2 += Atp[2, i] * w
+    out[0], out[1], out[2] = t0, t1, t2
+    _phi_rows_sg(v, out, N, ns, ng, i_s, i_g, dT, co)
+
+
+@jit
+def _phi_rows_sg(v, out, N, ns, ng, i_s, i_g, dT, co):
+    """The δs and δg rows of ``Φ`` applied to ``v`` into ``out[3:]``."""
+    for i in range(ns):
+        acc = v[i_s + i] + dT * v[3 + i]
+        if ng > 0:
+            acc += co[1] * v[i_g + i]
+        out[3 + i] = acc
+    for i in range(ng):
+        out[3 + ns + i] = co[0] * v[i_g + i]
+
+
+@jit
+def _integrated_noise(P, iv, js, i, G, q_vv, q_vs, q_ss):
+    """Add the noise of gyro ``i``'s bias-like state at ``iv`` whose integral is the state ``js``
+    and which drives ``δθ = −G ∫``: ``Q_vv, Q_vs, Q_ss``, ``Q_θv = −G_i q_vs``, ``Q_θs = −G_i q_ss``,
+    ``Q_θθ += G_i G_iᵀ q_ss`` (first order in the interval's rotation, as the triad's)."""
+    P[iv, iv] += q_vv
+    P[js, js] += q_ss
+    P[js, iv] += q_vs
+    P[iv, js] += q_vs
+    for r in range(3):
+        P[r, iv] -= G[r, i] * q_vs
+        P[iv, r] -= G[r, i] * q_vs
+        P[r, js] -= G[r, i] * q_ss
+        P[js, r] -= G[r, i] * q_ss
+        for c in range(3):
+            P[r, c] += G[r, i] * G[c, i] * q_ss
+
+
+@jit
+def predict(P, x, n, N, i_s, i_g, Att, Atp, Aq, dT, rrw2, gm_tau, gm_s2, G, W, V, rows, co):
+    """``x ← Φ x``, ``P ← Φ P Φᵀ + Q``: only the rows/columns of δθ (and δs, δg) change.
+
+    ``W`` (nr+1, n): ``T = Φ_r P`` for the nr changed rows (the inner loops run along P's
+    rows); ``V`` (nr, nr) the changed block; ``rows`` (nr,) int their indices; ``co`` (7,): the
+    Gauss-Markov coefficients (``steps.gm_coefficients``) and the ``dT`` they are for."""
+    npg = 4 * N
+    ns = N if i_s > 0 else 0
+    ng = N if i_g > 0 else 0
+    nr = 3 + ns + ng
+    if ng > 0 and dT != co[6]:  # the same interval as the last time: the same coefficients
+        _s.gm_coefficients(dT, gm_tau, 1.0, co)
+        co[6] = dT
+    _phi_rows(x, W[nr], Att, Atp, N, ns, ng, i_s, i_g, dT, co)
+    for a in range(nr):
+        x[rows[a]] = W[nr, a]
+    for r in range(3):
+        a0, a1, a2 = Att[r, 0], Att[r, 1], Att[r, 2]
+        for c in range(n):
+            W[r, c] = a0 * P[0, c] + a1 * P[1, c] + a2 * P[2, c]
+        for m in range(npg):
+            a = Atp[r, m]
+            for c in range(n):
+                W[r, c] += a * P[3 + m, c]
+        for i in range(ng):
+            a = co[2] * Atp[r, i]
+            for c in range(n):
+                W[r, c] += a * P[i_g + i, c]
+    for i in range(ns):
+        for c in range(n):
+            W[3 + i, c] = P[i_s + i, c] + dT * P[3 + i, c]
+        if ng > 0:
+            for c in range(n):
+                W[3 + i, c] += co[1] * P[i_g + i, c]
+    for i in range(ng):
+        for c in range(n):
+            W[3 + ns + i, c] = co[0] * P[i_g + i, c]
+    # the changed block V = Φ_r P Φ_rᵀ = Φ_r Wᵀ: the δθ rows in full, the others by symmetry
+    for a in range(3):
+        _phi_rows(W[a], V[a], Att, Atp, N, ns, ng, i_s, i_g, dT, co)
+    for a in range(3, nr):
+        for r in range(3):
+            V[a, r] = V[r, a]
+        _phi_rows_sg(W[a], V[a], N, ns, ng, i_s, i_g, dT, co)
+    for a in range(nr):
+        ra = rows[a]
+        for c in range(n):
+            P[ra, c] = W[a, c]
+        for c in range(n):
+            P[c, ra] = W[a, c]
+    for a in range(nr):
+        for bq in range(nr):
+            P[rows[a], rows[bq]] = 0.5 * (V[a, bq] + V[bq, a])
+    for r in range(3):
+        for c in range(3):
+            P[r, c] += Aq[r, c]
+    for i in range(ns):
+        if rrw2[i] > 0.0:
+            q = rrw2[i]
+            _integrated_noise(P, 3 + i, i_s + i, i, G, q * dT, q * dT * dT / 2.0, q * dT * dT * dT / 3.0)
+    for i in range(ng):
+        q = gm_s2[i]
+        if q > 0.0:
+            _integrated_noise(P, i_g + i, i_s + i, i, G, q * co[3], q * co[4], q * co[5])
+
+
+@jit
+def update(P, x, n, nu, Rk, Ck, ia, wt, it, gate, do_gate, U, K, out_S, S):
+    """Kalman update with ``H = [I, C_k at ia (ia < 0: none), −ω at it (it < 0: none)]`` and the
+    full 3x3 ``Rk``; returns the NIS, or −NIS when ``nu`` (= z − Hx) fails the gate.
+    ``U`` (3, n) = (P Hᵀ)ᵀ and ``K`` (n, 3) are workspaces (the inner loops run along P's rows)."""
+    for a in range(3):
+        for r in range(n):
+            U[a, r] = P[a, r]
+        if ia >= 0:
+            c0, c1, c2 = Ck[a, 0], Ck[a, 1], Ck[a, 2]
+            for r in range(n):
+                U[a, r] += c0 * P[ia, r] + c1 * P[ia + 1, r] + c2 * P[ia + 2, r]
+        if it >= 0:
+            w = wt[a]
+            for r in range(n):
+                U[a, r] -= w * P[it, r]
+    for a in range(3):
+        for c in range(3):
+            v = U[a, c]
+            if ia >= 0:
+                v += Ck[c, 0] * U[a, ia] + Ck[c, 1] * U[a, ia + 1] + Ck[c, 2] * U[a, ia + 2]
+            if it >= 0:
+                v -= wt[c] * U[a, it]
+            S[a, c] = v
+    s00, s11, s22 = S[0, 0] + Rk[0, 0], S[1, 1] + Rk[1, 1], S[2, 2] + Rk[2, 2]
+    s01 = 0.5 * (S[0, 1] + S[1, 0]) + Rk[0, 1]
+    s02 = 0.5 * (S[0, 2] + S[2, 0]) + Rk[0, 2]
+    s12 = 0.5 * (S[1, 2] + S[2, 1]) + Rk[1, 2]
+    out_S[0], out_S[1], out_S[2] = s00, s11, s22
+    ok, i00, i01, i02, i11, i12, i22 = sym3_inverse(s00, s11, s22, s01, s02, s12)
+    if not ok:
+        return -np.inf
+    nis = sym3_quadratic(i00, i01, i02, i11, i12, i22, nu)
+    if do_gate and nis > gate:
+        return -nis
+    for r in range(n):
+        u0, u1, u2 = U[0, r], U[1, r], U[2, r]
+        K[r, 0] = u0 * i00 + u1 * i01 + u2 * i02
+        K[r, 1] = u0 * i01 + u1 * i11 + u2 * i12
+        K[r, 2] = u0 * i02 + u1 * i12 + u2 * i22
+    for r in range(n):
+        x[r] += K[r, 0] * nu[0] + K[r, 1] * nu[1] + K[r, 2] * nu[2]
+    for r in range(n):
+        k0, k1, k2 = K[r, 0], K[r, 1], K[r, 2]
+        for c in range(n):
+            P[r, c] -= k0 * U[0, c] + k1 * U[1, c] + k2 * U[2, c]
+    return nis
+
+
+@jit
+def reinit(P, x, n, Rk, Rd):
+    """``steps.reinit`` with head k's full 3x3 noise ``Rk`` in S (``Rd`` (3,) a workspace)."""
+    for r in range(3):
+        Rd[r] = Rk[r, r]
+    _s.reinit(P, x, n, Rd)
+    for r in range(3):
+        for c in range(3):
+            if r != c:
+                P[r, c] = Rk[r, c]
