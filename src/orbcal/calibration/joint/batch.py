@@ -289,6 +289,7 @@ class BatchCalibrator:
         from orbcal.calibration.joint.unit import is_plain_triad
         from orbcal.calibration.joint.unit_batch import fit_unit
 
+        self._passes = 0
         if not is_plain_triad(ds, self.estimate_latency):
             self.result_ = fit_unit(ds, estimate_latency=self.estimate_latency, prior_sigma_b=self.prior_sigma_b,
                                     prior_sigma_M=self.prior_sigma_M, gate_nis=self.gate_nis,
