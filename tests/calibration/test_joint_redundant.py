@@ -75,3 +75,27 @@ def test_the_gauss_markov_bias_is_modelled_per_gyro(run):
     assert noise["gyro_bias_instability_tau_s"] == ds.meta["gyro_bias_instability_tau_s"]
     # meta.json's gyro_rrw is the GM's short-term equivalent 2σ²/τ: nothing is left to walk
     assert noise["gyro_rrw"] == [0.0] * 4
+
+
+def test_nees_over_20_seeds_with_the_gauss_markov_bias():
+    # the simulator's GM bias (0.5 °/h, 300 s per gyro) against the unit's GM states: the NEES of the
+    # determined parameters (gyro, alignment, τ) summed over 20 seeds inside its 95 % χ² interval
+    from scipy.stats import chi2
+
+    sc = orbcal.load_scenario("redundant")
+    nees, dof = 0.0, 0
+    for seed in range(20):
+        ds = orbcal.simulate(sc, seed=100 + seed)
+        r = calibrate_batch(ds, estimate_latency=True)
+        T = ds.truth
+        est = np.concatenate([r.bias_G, r.M.ravel(), r.star_heads["2"]["relative_alignment_error"],
+                              [r.star_latency_s]])
+        true = np.concatenate([T.gyro_bias, T.gyro_matrix.ravel(), T.star_heads[2]["relative_alignment_error"],
+                               [T.star_latency_s]])
+        keep = np.array([n not in r.diagnostics["undetermined"] for n in r.diagnostics["parameter_names"]])
+        C = np.asarray(r.diagnostics["parameter_covariance"])[np.ix_(keep, keep)]
+        e = (est - true)[keep]
+        nees += float(e @ np.linalg.solve(C, e))
+        dof += int(keep.sum())
+    lo, hi = chi2.ppf([0.025, 0.975], dof)
+    assert lo < nees < hi, (nees, lo, hi)

@@ -102,6 +102,13 @@ class UnitModel:
     gm_sigma: np.ndarray | None = None
     gm_tau: float = 0.0
     masks: tuple | None = None
+    rrw_walk: np.ndarray | None = None
+
+    @property
+    def rrw_walking(self):
+        """σ_u (N,) of the bias's random walk in the filter: ``rrw`` as stated, or with a Gauss-Markov
+        term the rest beside it (``rrw_walk``, ``noise.remaining_rrw``)."""
+        return self.rrw if self.rrw_walk is None else self.rrw_walk
 
     @property
     def gauss_markov(self):
@@ -159,11 +166,12 @@ def unit_model(ds) -> UnitModel:
     else:
         source["gyro_arw"] = "spec"
     rrw = _per_channel(ds.spec.gyro_rrw, N, "gyro_rrw", source)
-    source["gyro_rrw"] = "spec" if rrw is not None else "estimated"
+    source["gyro_rrw"] = "spec" if rrw is not None else "assumed 0"
     rrw = np.zeros(N) if rrw is None else rrw
     gm_sigma, gm_tau = _gauss_markov(getattr(ds, "meta", None), N)
+    walk = None
     if gm_sigma is not None:  # the stated RRW holds the GM's short-term equivalent 2σ²/τ: only the rest walks
-        rrw = np.array([remaining_rrw(rrw[i], gm_sigma[i], gm_tau) if gm_sigma[i] > 0 else rrw[i] for i in range(N)])
+        walk = np.array([remaining_rrw(rrw[i], gm_sigma[i], gm_tau) if gm_sigma[i] > 0 else rrw[i] for i in range(N)])
         source["gyro_bias_instability"] = "spec"
     star = ds.star
     hid_rows = star.head_ids() if hasattr(star, "head_ids") else np.zeros(len(star.t), np.int64)
@@ -187,7 +195,7 @@ def unit_model(ds) -> UnitModel:
     return UnitModel(t_g, data, ok, g.kind, H, arw, rrw, np.ascontiguousarray(star.t, float),
                      np.ascontiguousarray(star.q_IS, float), head, ids, np.array(q_nom), np.array(sig),
                      float(getattr(ds, "star_latency_s", 0.0) or 0.0), pat, patterns,
-                     source, gm_sigma, gm_tau, unique_rows(ok))
+                     source, gm_sigma, gm_tau, unique_rows(ok), walk)
 
 
 def _gauss_markov(meta, N):
@@ -291,7 +299,7 @@ def _layout(um: UnitModel, latency):
     n_par = 4 * N + 3 * (K - 1) + (1 if latency else 0)
     i_tau = 3 + 4 * N + 3 * (K - 1) if latency else -1
     gm = um.gauss_markov
-    has_s = bool(np.any(um.rrw > 0)) or gm
+    has_s = bool(np.any(um.rrw_walking > 0)) or gm
     i_s = 3 + n_par if has_s else 0
     i_g = i_s + N if gm else 0
     n = 3 + n_par + (N if has_s else 0) + (N if gm else 0)
@@ -343,7 +351,7 @@ def run_pass(um: UnitModel, b, M, alpha, tau, latency, prev, prior, gate, cov=Tr
     x, P = np.empty(n), np.empty((n, n))
     use, j0 = (np.ones(Ns, np.int8), 0) if screen is None else screen
     n_re = _k.unit_pass(um.t_g, w_a, w_b, np.ascontiguousarray(w_j), um.pat, Gs, GQ, t_s, q_meas, um.head, R, C,
-                        w_tau, use, int(j0), N, um.K, i_tau, i_s, i_g, um.rrw**2, float(um.gm_tau), gm_s2,
+                        w_tau, use, int(j0), N, um.K, i_tau, i_s, i_g, um.rrw_walking**2, float(um.gm_tau), gm_s2,
                         float(gate), bool(np.isfinite(gate)), cov, x0, P0, n, q_pred, q_post, resets, nu, S, nis,
                         status, x, P)
     idx = np.flatnonzero(status >= ACCEPTED)

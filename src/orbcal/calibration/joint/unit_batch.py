@@ -142,7 +142,7 @@ def _noise_stages(um, b, M, alpha, tau, latency, prior, gate, log, max_iteration
     RRW re-estimated from the residuals and the passes run again (at most three stages, as the
     triad's: the star σ while it changes by more than 2 %, the RRW after the first)."""
     est_star = [h for h in range(um.K) if um.noise_source.get(f"star_sigma_{um.head_ids[h]}") == "estimated"]
-    est_rrw = um.noise_source.get("gyro_rrw") == "estimated" and not um.gauss_markov
+    est_rrw = um.noise_source.get("gyro_rrw") == "assumed 0" and not um.gauss_markov
     prev = None
     for stage in range(1, 4):
         b, M, alpha, tau, res, converged = _gauss_newton(um, b, M, alpha, tau, latency, prior, gate, log,
@@ -173,7 +173,7 @@ def _noise_stages(um, b, M, alpha, tau, latency, prior, gate, log, max_iteration
             arw_S = float(np.sqrt(np.trace(GQ[p0]) / 3.0))
             u_S, q, sq = _n.rrw_from_residuals(res.t_s[idx[m]], um.q_meas[idx[m]], Pi[m], Pi[m], res.status[idx[m]],
                                                um.star_sigma[0], arw_S, res.span)
-            src = {**um.noise_source, "gyro_rrw_fit": {"rrw_squared": q, "sigma": sq}}
+            src = {**um.noise_source, "gyro_rrw": "estimated", "gyro_rrw_fit": {"rrw_squared": q, "sigma": sq}}
             um = replace(um, noise_source=src)
             if u_S > 0:  # the walk in S is G diag(σ_u²) Gᵀ: one σ_u for every channel
                 g2 = float(np.trace(Gs[p0] @ Gs[p0].T) / 3.0)
@@ -319,8 +319,8 @@ def _result(ds, um, b, M, alpha, tau, res: UnitPass, prior, log, converged, late
         "used_star_samples": int(acc.sum() + np.sum(status == INIT)), "reinitialisations": res.n_reinit,
         "residual_rms_rad": np.sqrt(np.mean(nu**2, axis=0)).tolist() if acc.any() else [float("nan")] * 3,
         "nis_mean": nis_mean, "span_s": res.span, "undetermined": weak_names,
-        "noise": {"gyro_arw": um.arw.tolist(), "gyro_rrw": um.rrw.tolist(), "star_sigma": um.star_sigma.tolist(),
-                  "source": dict(um.noise_source)},
+        "noise": {"gyro_arw": um.arw.tolist(), "gyro_rrw": um.rrw_walking.tolist(),
+                  "star_sigma": um.star_sigma.tolist(), "source": dict(um.noise_source)},
         "parameter_names": names, "parameter_covariance": cov.tolist(),
         "faults": [f.__dict__ | {"candidates": list(f.candidates)} for f in faults],
         "star_time": res.t_s, "star_head": um.head, "star_status": res.status, "head_ids": list(um.head_ids),
