@@ -28,19 +28,24 @@ def _leap_times():
     return out + ["2017-001T00:00:02"]
 
 
-def test_a_leap_second_inside_the_data_is_one_more_second(tmp_path):
-    times = _leap_times()
-    write_text(tmp_path / "gyro.csv", "time,a,b,c\n" + "".join(f"{s},1e-3,2e-3,3e-3\n" for s in times))
-    write_text(tmp_path / "star.csv", "time,q0,q1,q2,q3\n" + "".join(f"{s},1,0,0,0\n" for s in times))
-    m = write_text(tmp_path / "m.toml", f"""
+def _iso_files(folder, times, epoch, scale):
+    """gyro.csv and star.csv stamped with the ISO ``times``, and their mapping (the path)."""
+    write_text(folder / "gyro.csv", "time,a,b,c\n" + "".join(f"{s},1e-3,2e-3,3e-3\n" for s in times))
+    write_text(folder / "star.csv", "time,q0,q1,q2,q3\n" + "".join(f"{s},1,0,0,0\n" for s in times))
+    return write_text(folder / "m.toml", f"""
 [time]
-epoch = "2016-12-31T23:59:58"
-time_system = "UTC"
+epoch = "{epoch}"
+time_system = "{scale}"
 [gyro]
 files = ["gyro.csv"]
 time = {{ columns = ["time"], kind = "iso" }}
 channels = ["a", "b", "c"]
 {STAR_ISO}""")
+
+
+def test_a_leap_second_inside_the_data_is_one_more_second(tmp_path):
+    times = _leap_times()
+    m = _iso_files(tmp_path, times, "2016-12-31T23:59:58", "UTC")
     res = run_import(m, tmp_path / "out")
     assert res.exit_code == 0, res.output
     gyro, star, _ = read_out(tmp_path / "out")
@@ -48,10 +53,7 @@ channels = ["a", "b", "c"]
     np.testing.assert_array_equal(star["t"], gyro["t"])
     # the same instants on TAI: 23:59:58 UTC is 00:00:34 TAI (TAI - UTC = 36 s, then 37 s)
     tai_text = [f"2017-01-01T00:00:{34 + x:09.6f}" for x in np.arange(len(times)) * 0.25]
-    write_text(tmp_path / "gyro.csv", "time,a,b,c\n" + "".join(f"{s},1e-3,2e-3,3e-3\n" for s in tai_text))
-    write_text(tmp_path / "star.csv", "time,q0,q1,q2,q3\n" + "".join(f"{s},1,0,0,0\n" for s in tai_text))
-    m.write_text(m.read_text().replace('epoch = "2016-12-31T23:59:58"', 'epoch = "2017-01-01T00:00:34"')
-                 .replace('"UTC"', '"TAI"'))
+    m = _iso_files(tmp_path, tai_text, "2017-01-01T00:00:34", "TAI")
     res = run_import(m, tmp_path / "out_tai")
     assert res.exit_code == 0, res.output
     gyro_tai, _, _ = read_out(tmp_path / "out_tai")
@@ -291,18 +293,7 @@ quaternion = {{ columns = ["q0", "q1", "q2", "q3"] }}
 def test_a_day_of_year_epoch_is_written_to_meta_json_in_its_calendar_form(tmp_path):
     # the mapping may name its epoch as a day of the year; meta.json, which the dataset reader
     # and a star.aem take as datetime.fromisoformat does, gets the same instant as a date
-    times = [f"2023-152T00:00:0{k}" for k in range(5)]
-    write_text(tmp_path / "gyro.csv", "time,a,b,c\n" + "".join(f"{s},1e-3,2e-3,3e-3\n" for s in times))
-    write_text(tmp_path / "star.csv", "time,q0,q1,q2,q3\n" + "".join(f"{s},1,0,0,0\n" for s in times))
-    m = write_text(tmp_path / "m.toml", f"""
-[time]
-epoch = "2023-152T00:00:01.5"
-time_system = "GPS"
-[gyro]
-files = ["gyro.csv"]
-time = {{ columns = ["time"], kind = "iso" }}
-channels = ["a", "b", "c"]
-{STAR_ISO}""")
+    m = _iso_files(tmp_path, [f"2023-152T00:00:0{k}" for k in range(5)], "2023-152T00:00:01.5", "GPS")
     res = run_import(m, tmp_path / "out")
     assert res.exit_code == 0, res.output
     ds = read_dataset(tmp_path / "out")
