@@ -32,8 +32,9 @@ MOST_REJECTED = 0.5  # a method that rejects more than this fraction of the star
 
 
 class NotApplicable(OrbcalInputError):
-    """A method that cannot calibrate this kind of dataset (e.g. the EKF and a unit of N gyros):
-    an error when it is the headline, left out with a warning on the headline when compared."""
+    """A method that cannot calibrate this kind of dataset (e.g. the EKF of a unit with a
+    misalignment process noise): an error when it is the headline, left out with a warning on
+    the headline when compared."""
 
 
 def _plain(ds, settings):
