@@ -178,7 +178,9 @@ def test_the_triad_through_the_unit_bound_is_the_triad_bound():
     p = build_params(load_scenario("paper"))
     plan = calibration_sequence(p, PlanSettings(hold_s=30.0, initial_hold_s=60.0))
     tri = evaluate_plan(plan.manoeuvres, p)
-    uni = evaluate_unit_plan(plan.manoeuvres, p)
+    # the triad's plan bound takes the bias instability as its equivalent random walk; the unit's
+    # models it as the estimators do (Gauss-Markov, 1-2 % lower here): compared with the same walk
+    uni = evaluate_unit_plan(plan.manoeuvres, p, rrw=p.equivalent_rrw)
     assert uni["sigma_latency_s"] is None
     np.testing.assert_allclose(uni["sigma_bias_rad_s"], tri["sigma_bias_rad_s"], rtol=2e-3)
     np.testing.assert_allclose(uni["sigma_scale"], tri["sigma_scale"], rtol=2e-3)

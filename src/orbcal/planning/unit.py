@@ -19,6 +19,7 @@ import numpy as np
 
 from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul
 from orbcal.calibration.gyro_unit import axis_basis
+from orbcal.calibration.joint.noise import remaining_rrw
 from orbcal.calibration.joint.unit import UnitModel, unique_rows
 from orbcal.calibration.joint.unit_bound import unit_bound
 from orbcal.calibration.result import per_gyro_errors
@@ -114,7 +115,10 @@ def gyro_rows(ev) -> list:
     return rows
 
 
-def _unit_model(params, t_g, t_s, rrw, head_ok=None):
+def _unit_model(params, t_g, t_s, rrw, head_ok=None, gm=True):
+    """The unit filter's model of the plan's samples; with ``gm`` and a bias instability in
+    ``params`` the bias is the estimators' Gauss-Markov state (``rrw`` the stated equivalent,
+    only its rest walking), as ``unit_model`` reads it from a dataset's ``meta.json``."""
     H = np.asarray(params.nominal_M, float)
     N = H.shape[0]
     ok = np.ones((t_g.size, N), bool)
@@ -139,9 +143,16 @@ def _unit_model(params, t_g, t_s, rrw, head_ok=None):
     q_meas[:, 0] = 1.0
     arw = np.broadcast_to(np.asarray(params.arw, float), (N,)).copy()
     rrw = np.broadcast_to(np.asarray(rrw, float), (N,)).copy()
+    gm_sigma, gm_tau, walk = None, 0.0, None
+    bi = np.broadcast_to(np.asarray(getattr(params, "bi_sigma", 0.0), float), (N,))
+    bi_tau = float(getattr(params, "bi_tau", 0.0) or 0.0)
+    if gm and bi_tau > 0.0 and np.any(bi > 0.0):
+        gm_sigma, gm_tau = bi.copy(), bi_tau
+        walk = np.array([remaining_rrw(rrw[i], bi[i], bi_tau) if bi[i] > 0 else rrw[i] for i in range(N)])
     return UnitModel(t_g, np.zeros((t_g.size, N)), ok, "rate", H, arw, rrw, t_all[order],
                      q_meas, head[order].astype(np.int64), ids, q_nom, np.asarray(sig_heads, float),
-                     float(getattr(params, "latency_stated_s", 0.0)), pat, patterns, {})
+                     float(getattr(params, "latency_stated_s", 0.0)), pat, patterns, {},
+                     gm_sigma=gm_sigma, gm_tau=gm_tau, rrw_walk=walk)
 
 
 def evaluate_unit_plan(manoeuvres, params, *, q_IB0=None, until=None, rrw=None, gyro_hz=None,
@@ -192,9 +203,10 @@ def evaluate_unit_plan(manoeuvres, params, *, q_IB0=None, until=None, rrw=None, 
     t_s = np.arange(int(np.floor(T * params.star_hz + 1e-9)) + 1) / params.star_hz
     _, w_R, _ = reference_series(table, t_g)
     omega_S = w_R @ dcm_from_quat(params.q_BS)
-    rrw = params.equivalent_rrw if rrw is None else float(rrw)
+    stated = rrw is None  # the scenario's own bias process (a Gauss-Markov term modelled as such)
+    rrw = params.equivalent_rrw if stated else float(rrw)
     head_ok, lost = predicted_head_fixes(table, t_s, params)
-    um = _unit_model(params, t_g, t_s, rrw, head_ok if outages else None)
+    um = _unit_model(params, t_g, t_s, rrw, head_ok if outages else None, gm=stated)
     N = um.N
     b = unit_bound(None, um.H, omega_S, estimate_latency=estimate_latency, um=um)
     sig = b.sigma
