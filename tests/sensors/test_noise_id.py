@@ -231,3 +231,19 @@ def test_cli_noise_bad_input_is_one_line_and_exit_2(tmp_path):
     r = runner.invoke(app, ["noise", str(data), "--out", str(tmp_path / "o")])
     assert r.exit_code == 2 and "too short" in r.output and str(data) in r.output
     assert "Traceback" not in r.output
+
+
+def test_a_long_record_is_identified_from_its_leading_span(tmp_path):
+    from orbcal.sensors.noise_dataset import leading_span
+
+    ds = simulate(_hold("paper", 0.25), seed=5).to_dataset()  # 900 s
+    part = leading_span(ds, 300.0)
+    assert part.gyro.t[-1] == 300.0 and part.gyro.t.size == 3001
+    assert part.star.t[-1] <= 300.0 and part.star.t.size == np.count_nonzero(ds.star.t <= 300.0)
+    np.testing.assert_array_equal(part.gyro.values, ds.gyro.values[:3001])
+    np.testing.assert_array_equal(part.star.q_IS, ds.star.q_IS[:part.star.t.size])
+    assert leading_span(ds, 900.0) is ds
+    spec, doc = noise_spec_from_dataset(ds, max_span_s=300.0, use_star=False)
+    alone, doc_alone = noise_spec_from_dataset(part, use_star=False)
+    assert doc["span_used_s"] == [0.0, 300.0] and "span_used_s" not in doc_alone
+    assert spec.gyro_arw == alone.gyro_arw

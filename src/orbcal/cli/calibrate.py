@@ -58,6 +58,9 @@ def _calibrate_many(datasets, out, method, scheduler, workers):
         raise DatasetError(f"no dataset could be calibrated (first: {outcome.failed[0][0]}: {outcome.failed[0][1]})")
 
 
+NOISE_SPAN_S = 6 * 3600.0  # a longer record's noise is identified from its first 6 h (the likelihood's cost)
+
+
 def _identified_noise(ds):
     """The gyro's noise identified from the data where ``meta.json`` is silent (the star σ
     stays with the estimators' residual fit): ``(dataset, note or None, noise.json document
@@ -68,7 +71,7 @@ def _identified_noise(ds):
     from orbcal.sensors.noise_dataset import noise_spec_from_dataset
 
     try:
-        found, noise_doc = noise_spec_from_dataset(ds)
+        found, noise_doc = noise_spec_from_dataset(ds, max_span_s=NOISE_SPAN_S)
     except (DatasetError, ValueError, ArithmeticError) as exc:
         return ds, f"noise identification not possible ({exc}); the estimators estimate the levels", None
     new, said = {}, []
@@ -80,9 +83,10 @@ def _identified_noise(ds):
         said.append(f"gyro_rrw = {found.gyro_rrw:.4g} rad/s²/√Hz")
     if not said:
         return ds, None, noise_doc
+    first = (f" of the first {NOISE_SPAN_S / 3600:g} h" if "span_used_s" in noise_doc else "")
     note = ("meta.json states no " + " or ".join(k for k in ("gyro_arw", "gyro_rrw") if k in new)
-            + ": identified from the data by the Allan deviation and the Gauss-Markov likelihood (orbcal noise, "
-            "docs/noise.md): " + ", ".join(said))
+            + f": identified from the data{first} by the Allan deviation and the Gauss-Markov likelihood "
+            "(orbcal noise, docs/noise.md): " + ", ".join(said))
     return replace(ds, spec=replace(spec, **new)), note, noise_doc
 
 

@@ -7,7 +7,7 @@ the figure.
 """
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import nnls
@@ -21,7 +21,7 @@ from orbcal.telemetry.dataset import SensorSpec
 from orbcal.units import ARCSEC, DEG_PER_H, DEG_PER_H_PER_SQRT_H, DEG_PER_SQRT_H, HOUR
 
 __all__ = ["NoiseIdentification", "SourceFits", "identify_noise", "noise_report", "noise_spec_from_dataset",
-           "TERM_KEYS", "RAW_CHI2_RED_MAX", "DIFF_TAU_MIN_INTERVALS"]
+           "leading_span", "TERM_KEYS", "RAW_CHI2_RED_MAX", "DIFF_TAU_MIN_INTERVALS"]
 
 AXES = ("x", "y", "z")
 # noise.json key, SI unit, datasheet unit name, datasheet unit in SI
@@ -260,8 +260,18 @@ def noise_report(result):
     return doc
 
 
-def noise_spec_from_dataset(ds, **kwargs):
+def noise_spec_from_dataset(ds, *, max_span_s=None, **kwargs):
     """The sensor specs identified from the data, for a calibrator when ``meta.json`` is silent.
+
+    Parameters
+    ----------
+    ds : orbcal.telemetry.dataset.Dataset
+    max_span_s : float, optional
+        Identify from the first ``max_span_s`` seconds of the gyro record only (the cost of
+        the likelihood grows with the record: a week at 10 Hz is minutes); the document then
+        says so (``span_used_s``). None: the whole record.
+    **kwargs
+        Passed to :func:`identify_noise`.
 
     Returns
     -------
@@ -272,5 +282,25 @@ def noise_spec_from_dataset(ds, **kwargs):
     report : dict
         The ``noise.json`` document.
     """
-    result = identify_noise(ds, **kwargs)
-    return result.spec, noise_report(result)
+    part = leading_span(ds, max_span_s) if max_span_s is not None else ds
+    result = identify_noise(part, **kwargs)
+    doc = noise_report(result)
+    if part is not ds:
+        doc["span_used_s"] = [float(part.gyro.t[0]), float(part.gyro.t[-1])]
+    return result.spec, doc
+
+
+def leading_span(ds, span_s: float):
+    """The dataset cut to its first ``span_s`` seconds of gyro record (gyro rows, and the star
+    rows inside them); the dataset itself when it is no longer."""
+    t = ds.gyro.t
+    if t.size == 0 or t[-1] - t[0] <= span_s:
+        return ds
+    n = int(np.searchsorted(t, t[0] + span_s, side="right"))
+    g = ds.gyro
+    cut = {k: (getattr(g, k)[:n] if getattr(g, k) is not None else None)
+           for k in ("t", "omega_G", "dtheta_G", "restart", "channel_ok")}
+    m = int(np.searchsorted(ds.star.t, t[n - 1], side="right"))
+    st = ds.star
+    star = replace(st, t=st.t[:m], q_IS=st.q_IS[:m], head=None if st.head is None else st.head[:m])
+    return replace(ds, gyro=replace(g, **cut), star=star)
