@@ -32,12 +32,11 @@ from orbcal.calibration.joint._unit_ekf_steps import (
     rate_forms_into,
     record,
     restart_attitude,
-    substep,
     update_scalar,
     update_star,
 )
 from orbcal.calibration.joint.status import ACCEPTED, INIT, REJECTED, SCREENED, UNUSED
-from orbcal.calibration.joint.steps import gm_coefficients
+from orbcal.calibration.joint.steps import gm_coefficients, gyro_step
 
 __all__ = ["run_unit_filter", "QUEUE"]
 
@@ -261,7 +260,7 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
                         a3 += G[r, c] * (yD[i, c] - bg[c])
                     wc[r], we[r], oW[r], oD[r] = a0, a1, a2, a3
                 jacobian_rate(I3, z3, oW, oD, thr2[p], k2, rel2, pq, wj, tmp)
-                substep(wc, we, wj, h, G, GQs[p], N, Att, Atp, Aq, phi, Cm, Aw, T3, Tp)
+                gyro_step(wc, we, wj, h, G, N, h, GQs[p], Att, Atp, Aq, phi, Cm, Aw, T3, Tp)
                 qpropagate_inplace(q, phi)
                 for k in range(3):
                     w_last[k] = we[k]

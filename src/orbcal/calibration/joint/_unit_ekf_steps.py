@@ -16,10 +16,9 @@ import math
 import numpy as np
 
 from orbcal._jit import jit
-from orbcal.attitude.kernels import coning_increment_into, dcm_exp_neg_into
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 
-__all__ = ["gain_into", "parity_basis_into", "substep", "predict", "update_star", "update_scalar",
+__all__ = ["gain_into", "parity_basis_into", "predict", "update_star", "update_scalar",
            "rate_forms_into", "restart_attitude", "record"]
 
 
@@ -105,44 +104,6 @@ def parity_basis_into(M, mask, sig, V0, D, U, Mw, A):
         for i in range(N):
             U[i, ll] = U[i, ll] / sig[i] if mask[i] else 0.0
     return ok
-
-
-@jit
-def substep(w0, w1, wj, h, G, GQ, N, Att, Atp, Aq, phi, C, A, T3, Tp):
-    """Accumulate one gyro step into ``Att`` (3x3), ``Atp`` (3x4N), ``Aq`` (3x3) (``steps.substep``
-    with ``M̂⁻¹`` replaced by ``G``, 3xN); the step's rotation vector is left in ``phi``."""
-    coning_increment_into(w0, w1, h, phi)
-    dcm_exp_neg_into(phi, C)
-    for c in range(N):  # A = −h (I − [φ×]/2) G
-        m0, m1, m2 = G[0, c], G[1, c], G[2, c]
-        A[0, c] = -h * (m0 - 0.5 * (-phi[2] * m1 + phi[1] * m2))
-        A[1, c] = -h * (m1 - 0.5 * (phi[2] * m0 - phi[0] * m2))
-        A[2, c] = -h * (m2 - 0.5 * (-phi[1] * m0 + phi[0] * m1))
-    for r in range(3):
-        for c in range(3):
-            T3[r, c] = C[r, 0] * Att[0, c] + C[r, 1] * Att[1, c] + C[r, 2] * Att[2, c]
-    for r in range(3):
-        for c in range(3):
-            Att[r, c] = T3[r, c]
-    npg = 4 * N
-    for r in range(3):
-        for c in range(npg):
-            Tp[r, c] = C[r, 0] * Atp[0, c] + C[r, 1] * Atp[1, c] + C[r, 2] * Atp[2, c]
-    for r in range(3):
-        for i in range(N):
-            a = A[r, i]
-            Tp[r, i] += a
-            Tp[r, N + 3 * i] += a * wj[0]
-            Tp[r, N + 3 * i + 1] += a * wj[1]
-            Tp[r, N + 3 * i + 2] += a * wj[2]
-        for c in range(npg):
-            Atp[r, c] = Tp[r, c]
-    for r in range(3):
-        for c in range(3):
-            T3[r, c] = C[r, 0] * Aq[0, c] + C[r, 1] * Aq[1, c] + C[r, 2] * Aq[2, c]
-    for r in range(3):
-        for c in range(3):
-            Aq[r, c] = T3[r, 0] * C[c, 0] + T3[r, 1] * C[c, 1] + T3[r, 2] * C[c, 2] + h * GQ[r, c]
 
 
 @jit

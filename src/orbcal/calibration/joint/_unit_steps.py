@@ -1,19 +1,18 @@
 """Numba step kernels of the unit batch filter (``_unit_kernels.unit_pass`` calls them; the
-equations are in its docstring): the corrected rates, one gyro step accumulated into the
-transition over a star interval, the structured covariance prediction (only the rows and
-columns of δθ, δs and δg change), the Kalman update with ``H = [I, C_k, −ω]`` and a full 3x3
-``R``, the attitude restart. The generalisation of ``steps.py`` to N channels, several heads,
-the latency and a Gauss-Markov bias per gyro.
+equations are in its docstring): the corrected rates, the structured covariance prediction
+(only the rows and columns of δθ, δs and δg change), the Kalman update with ``H = [I, C_k, −ω]``
+and a full 3x3 ``R``, the attitude restart. The generalisation of ``steps.py`` to N channels,
+several heads, the latency and a Gauss-Markov bias per gyro; one gyro step accumulated into the
+transition over a star interval is ``steps.gyro_step`` (the triad's and the unit EKF's too).
 """
 
 import numpy as np
 
 from orbcal._jit import jit
-from orbcal.attitude.kernels import coning_increment_into, dcm_exp_neg_into
 from orbcal.calibration.joint import steps as _s
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 
-__all__ = ["corrected_rates", "substep", "predict", "update", "reinit"]
+__all__ = ["corrected_rates", "predict", "update", "reinit"]
 
 
 @jit
@@ -38,45 +37,6 @@ def corrected_rates(data, b, Gs, pat, rate, w_a, w_b, w_mid):
             w_a[i, k] = a
             w_b[i, k] = e
             w_mid[i, k] = 0.5 * (a + e)
-
-
-@jit
-def substep(w0, w1, wj, h, G, GQ, N, Att, Atp, Aq, phi, C, A, T3, Tp):
-    """Accumulate one gyro step into ``Att`` (3x3), ``Atp`` (3x4N), ``Aq`` (3x3)."""
-    coning_increment_into(w0, w1, h, phi)
-    dcm_exp_neg_into(phi, C)
-    # A = −h (I − [φ×]/2) G   (3 x N)
-    for c in range(N):
-        m0, m1, m2 = G[0, c], G[1, c], G[2, c]
-        A[0, c] = -h * (m0 - 0.5 * (-phi[2] * m1 + phi[1] * m2))
-        A[1, c] = -h * (m1 - 0.5 * (phi[2] * m0 - phi[0] * m2))
-        A[2, c] = -h * (m2 - 0.5 * (-phi[1] * m0 + phi[0] * m1))
-    for r in range(3):
-        for c in range(3):
-            T3[r, c] = C[r, 0] * Att[0, c] + C[r, 1] * Att[1, c] + C[r, 2] * Att[2, c]
-    for r in range(3):
-        for c in range(3):
-            Att[r, c] = T3[r, c]
-    npg = 4 * N
-    for r in range(3):
-        for c in range(npg):
-            Tp[r, c] = C[r, 0] * Atp[0, c] + C[r, 1] * Atp[1, c] + C[r, 2] * Atp[2, c]
-    for r in range(3):
-        for i in range(N):
-            a = A[r, i]
-            if a != 0.0:
-                Tp[r, i] += a
-                Tp[r, N + 3 * i] += a * wj[0]
-                Tp[r, N + 3 * i + 1] += a * wj[1]
-                Tp[r, N + 3 * i + 2] += a * wj[2]
-        for c in range(npg):
-            Atp[r, c] = Tp[r, c]
-    for r in range(3):
-        for c in range(3):
-            T3[r, c] = C[r, 0] * Aq[0, c] + C[r, 1] * Aq[1, c] + C[r, 2] * Aq[2, c]
-    for r in range(3):
-        for c in range(3):
-            Aq[r, c] = T3[r, 0] * C[c, 0] + T3[r, 1] * C[c, 1] + T3[r, 2] * C[c, 2] + h * GQ[r, c]
 
 
 @jit

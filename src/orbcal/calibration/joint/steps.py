@@ -16,52 +16,62 @@ from orbcal.attitude.kernels import coning_increment_into, dcm_exp_neg_into, qco
 from orbcal.calibration.joint.status import UNUSED
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 
-__all__ = ["substep", "predict", "predict_gm", "gm_coefficients", "update", "reinit", "pair_consistent", "start_pass"]
+__all__ = ["substep", "gyro_step", "predict", "predict_gm", "gm_coefficients", "update", "reinit", "pair_consistent",
+           "start_pass"]
 
 
 @jit
 def substep(w0, w1, wj, h, Minv, GG, arw2, Att, Atp, Aq, phi, C, A, T3, T12):
     """Accumulate one gyro step of length ``h`` (rate ``w0`` → ``w1`` linearly, Jacobian
     rate ``wj``) into ``Att`` (3x3), ``Atp`` (3x12), ``Aq`` (3x3); the step's rotation
-    vector (with the coning term ``h²/12 w0 × w1``) is left in ``phi``."""
+    vector (with the coning term ``h²/12 w0 × w1``) is left in ``phi``. :func:`gyro_step`
+    with ``G = M⁻¹`` and the step's noise ``σ_v² h GG``."""
+    gyro_step(w0, w1, wj, h, Minv, 3, arw2 * h, GG, Att, Atp, Aq, phi, C, A, T3, T12)
+
+
+@jit
+def gyro_step(w0, w1, wj, h, G, N, s, Q, Att, Atp, Aq, phi, C, A, T3, Tp):
+    """One gyro step of length ``h`` (rate ``w0`` → ``w1`` linearly, Jacobian rate ``wj``)
+    accumulated into ``Att`` (3x3), ``Atp`` (3x4N: ``[δb (N), vec δM (3N, row-major)]``) and
+    ``Aq`` (3x3) of a unit whose rate is ``ω̂ = G (ω* − b)`` (``G`` 3xN: ``M⁻¹`` of a triad, the
+    least-squares gain of N channels) and whose step noise is ``s Q`` (3x3); the step's rotation
+    vector (with the coning term ``h²/12 w0 × w1``) is left in ``phi``. ``C`` (3x3), ``A``
+    (3xN), ``T3`` (3x3), ``Tp`` (3x4N) work. A zero column of ``G`` (a missing channel) adds
+    nothing to ``Atp``."""
     coning_increment_into(w0, w1, h, phi)
     dcm_exp_neg_into(phi, C)
-    # A = −h (I − [φ×]/2) M⁻¹
-    for r in range(3):
-        for c in range(3):
-            A[r, c] = Minv[r, c]
-    for c in range(3):
-        m0, m1, m2 = Minv[0, c], Minv[1, c], Minv[2, c]
-        A[0, c] -= 0.5 * (-phi[2] * m1 + phi[1] * m2)
-        A[1, c] -= 0.5 * (phi[2] * m0 - phi[0] * m2)
-        A[2, c] -= 0.5 * (-phi[1] * m0 + phi[0] * m1)
-    for r in range(3):
-        for c in range(3):
-            A[r, c] *= -h
-    # Att ← C Att ; Atp ← C Atp + [A, A ⊗ wjᵀ] ; Aq ← C Aq Cᵀ + σ_v² h GG
+    for c in range(N):  # A = −h (I − [φ×]/2) G
+        m0, m1, m2 = G[0, c], G[1, c], G[2, c]
+        A[0, c] = -h * (m0 - 0.5 * (-phi[2] * m1 + phi[1] * m2))
+        A[1, c] = -h * (m1 - 0.5 * (phi[2] * m0 - phi[0] * m2))
+        A[2, c] = -h * (m2 - 0.5 * (-phi[1] * m0 + phi[0] * m1))
+    # Att ← C Att ; Atp ← C Atp + [A, A ⊗ wjᵀ] ; Aq ← C Aq Cᵀ + s Q
     for r in range(3):
         for c in range(3):
             T3[r, c] = C[r, 0] * Att[0, c] + C[r, 1] * Att[1, c] + C[r, 2] * Att[2, c]
     for r in range(3):
         for c in range(3):
             Att[r, c] = T3[r, c]
+    npg = 4 * N
     for r in range(3):
-        for c in range(12):
-            T12[r, c] = C[r, 0] * Atp[0, c] + C[r, 1] * Atp[1, c] + C[r, 2] * Atp[2, c]
+        for c in range(npg):
+            Tp[r, c] = C[r, 0] * Atp[0, c] + C[r, 1] * Atp[1, c] + C[r, 2] * Atp[2, c]
     for r in range(3):
-        for c in range(3):
-            T12[r, c] += A[r, c]
-            for k in range(3):
-                T12[r, 3 + 3 * c + k] += A[r, c] * wj[k]
-        for c in range(12):
-            Atp[r, c] = T12[r, c]
+        for i in range(N):
+            a = A[r, i]
+            if a != 0.0:
+                Tp[r, i] += a
+                Tp[r, N + 3 * i] += a * wj[0]
+                Tp[r, N + 3 * i + 1] += a * wj[1]
+                Tp[r, N + 3 * i + 2] += a * wj[2]
+        for c in range(npg):
+            Atp[r, c] = Tp[r, c]
     for r in range(3):
         for c in range(3):
             T3[r, c] = C[r, 0] * Aq[0, c] + C[r, 1] * Aq[1, c] + C[r, 2] * Aq[2, c]
     for r in range(3):
         for c in range(3):
-            Aq[r, c] = (T3[r, 0] * C[c, 0] + T3[r, 1] * C[c, 1] + T3[r, 2] * C[c, 2]
-                        + arw2 * h * GG[r, c])
+            Aq[r, c] = T3[r, 0] * C[c, 0] + T3[r, 1] * C[c, 1] + T3[r, 2] * C[c, 2] + s * Q[r, c]
 
 
 @jit
