@@ -30,7 +30,7 @@ import numpy as np
 from orbcal._jit import jit
 from orbcal.attitude.kernels import qerror_into, qpropagate_inplace
 from orbcal.calibration.joint._ekf_rates import jacobian_rate, rate_variance_forms
-from orbcal.calibration.joint.status import ACCEPTED, INIT, REJECTED, SCREENED, UNUSED
+from orbcal.calibration.joint.status import ACCEPTED, INIT, SCREENED, UNUSED, gate_outcome
 from orbcal.calibration.joint.steps import predict_gm, substep
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 from orbcal.sensors.correction import correct_into
@@ -367,36 +367,23 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
         qerror_into(q, q_meas[j], nu)
         nu_out[j, :] = nu
         nis = _update(P, nu, R, gate, K, L, Z, dx)
-        if nis < 0.0:
-            status[j] = REJECTED
-            nis_out[j] = -nis
-            consec_rej += 1
-            if consec_rej >= (5 if accepted_since_init == 0 else 50):
-                # the attitude was lost (or started on an outlier): restart from here
-                if accepted_since_init == 0:
-                    status[j_init] = REJECTED
-                else:
-                    n_reinit += 1
-                if accepted_since_init < 100:  # the last start was bad: back to the prior
-                    b[:] = b0
-                    M[:, :] = M0
-                    P[:, :] = P0
-                    _set_params(M, Minv, GG)
-                    if gm:
-                        gs[:6] = gs0[:6]
-                        gs[6] = ts
-                _restart_attitude(P, R)
-                rate_variance_forms(P, Minv, pq)
-                q[:] = q_meas[j]
-                q_post[j, :] = q
-                status[j] = INIT
-                j_init = j
-                accepted_since_init, consec_rej = 0, 0
-        else:
-            status[j] = ACCEPTED
-            nis_out[j] = nis
-            accepted_since_init += 1
-            consec_rej = 0
+        accepted_since_init, consec_rej, n_reinit, to_prior = gate_outcome(
+            status, nis_out, j, nis, j_init, accepted_since_init, consec_rej, n_reinit)
+        if status[j] == INIT:  # the attitude was lost (or started on an outlier): restart from here
+            if to_prior:  # the last start was bad: back to the prior
+                b[:] = b0
+                M[:, :] = M0
+                P[:, :] = P0
+                _set_params(M, Minv, GG)
+                if gm:
+                    gs[:6] = gs0[:6]
+                    gs[6] = ts
+            _restart_attitude(P, R)
+            rate_variance_forms(P, Minv, pq)
+            q[:] = q_meas[j]
+            q_post[j, :] = q
+            j_init = j
+        elif status[j] == ACCEPTED:
             # reset: fold the error state into the nominal
             qpropagate_inplace(q, dx)
             for k in range(3):

@@ -35,7 +35,7 @@ from orbcal.calibration.joint._unit_ekf_steps import (
     update_scalar,
     update_star,
 )
-from orbcal.calibration.joint.status import ACCEPTED, INIT, REJECTED, SCREENED, UNUSED
+from orbcal.calibration.joint.status import ACCEPTED, INIT, SCREENED, UNUSED, gate_outcome
 from orbcal.calibration.joint.steps import gm_coefficients, gyro_step
 
 __all__ = ["run_unit_filter", "QUEUE"]
@@ -334,38 +334,26 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
                 oW[r], oD[r] = a2, a3
             jacobian_rate(I3, z3, oW, oD, thr2[p], 0.0, rel2, pq, wt, tmp)
         nis = update_star(P, n, nu, Rk, Ck, ia, wt, i_tau, gate, U3, Kg, dx)
-        if nis < 0.0:
-            status[j] = REJECTED
-            nis_out[j] = -nis
-            consec_rej += 1
-            if consec_rej >= (5 if accepted_since_init == 0 else 50):
-                if accepted_since_init == 0:
-                    status[j_init] = REJECTED
-                else:
-                    n_reinit += 1
-                if accepted_since_init < 100:  # the last start was bad: back to the prior
-                    b[:] = b0
-                    M[:, :] = M0
-                    alpha[:, :] = al0
-                    lat[:] = lat0
-                    gs[:2 * N] = gs0[:2 * N]
-                    gs[2 * N] = ts
-                    P[:, :] = P0
-                    ver += 1
-                    _head_frame(hk, q_meas[j], q_SS_nom, alpha, var_h, qS, Ck, Rk, t4a, t4b)
-                restart_attitude(P, n, Rk)
-                q[:] = qS
-                for k in range(4):
-                    q_post[j, k] = q[k]
-                status[j] = INIT
-                j_init = j
-                accepted_since_init, consec_rej = 0, 0
-                p_pq = -1
-        else:
-            status[j] = ACCEPTED
-            nis_out[j] = nis
-            accepted_since_init += 1
-            consec_rej = 0
+        accepted_since_init, consec_rej, n_reinit, to_prior = gate_outcome(
+            status, nis_out, j, nis, j_init, accepted_since_init, consec_rej, n_reinit)
+        if status[j] == INIT:  # the attitude was lost (or started on an outlier): restart from here
+            if to_prior:  # the last start was bad: back to the prior
+                b[:] = b0
+                M[:, :] = M0
+                alpha[:, :] = al0
+                lat[:] = lat0
+                gs[:2 * N] = gs0[:2 * N]
+                gs[2 * N] = ts
+                P[:, :] = P0
+                ver += 1
+                _head_frame(hk, q_meas[j], q_SS_nom, alpha, var_h, qS, Ck, Rk, t4a, t4b)
+            restart_attitude(P, n, Rk)
+            q[:] = qS
+            for k in range(4):
+                q_post[j, k] = q[k]
+            j_init = j
+            p_pq = -1
+        elif status[j] == ACCEPTED:
             _fold(dx, n, lay, q, b, M, alpha, lat, gs, phi)
             ver += 1
             p_pq = -1
