@@ -57,7 +57,7 @@ from orbcal.errors import DatasetError
 from orbcal.estimation.robust import robust_sigma as _robust_sigma
 from orbcal.estimation.robust import running_median_into
 
-__all__ = ["CalibrationKalmanFilter", "calibrate_ekf", "FilterRun", "STAR_SIGMA_FLOOR"]
+__all__ = ["CalibrationKalmanFilter", "calibrate_ekf", "FilterRun", "STAR_SIGMA_FLOOR", "store_settings"]
 
 STAR_SIGMA_FLOOR = 3e-6  # rad (0.6″): the smallest star noise assumed (it also covers linearisation errors)
 JACOBIAN_REL_FLOOR = 1e-3  # σ floor of a Jacobian rate component, per unit of |ω| (see _ekf_kernels)
@@ -146,6 +146,14 @@ def screen_star(t_g, cum, t_s, q_meas, C_SG, star_sigma, arw, k=SCREEN_K):
     return use
 
 
+def store_settings(obj, settings):
+    """``obj.<name> = value`` for each item of ``settings`` but ``self``: a filter constructor's
+    keyword arguments (its ``locals()`` before anything else), the settings of both EKFs."""
+    for name, value in settings.items():
+        if name != "self":
+            setattr(obj, name, value)
+
+
 def _qm2(q):
     """Per-element random-walk intensity (9,) of ``M`` from a scalar or a 3x3 density (per √s)."""
     a = np.asarray(q, float)
@@ -181,16 +189,7 @@ class CalibrationKalmanFilter:
     def __init__(self, *, misalignment_process_noise=0.0, prior_sigma_b=PRIOR_SIGMA_B,
                  prior_sigma_M=PRIOR_SIGMA_M, gate_nis=GATE_NIS, screen=True, history_dt=1.0,
                  cov_dt_max=1.0, jacobian_window_s=1.0, detect_window_s=10.0, shrink_k=4.0):
-        self.misalignment_process_noise = misalignment_process_noise
-        self.prior_sigma_b = prior_sigma_b
-        self.prior_sigma_M = prior_sigma_M
-        self.gate_nis = gate_nis
-        self.screen = screen
-        self.history_dt = history_dt
-        self.cov_dt_max = cov_dt_max
-        self.jacobian_window_s = jacobian_window_s
-        self.detect_window_s = detect_window_s
-        self.shrink_k = shrink_k
+        store_settings(self, locals())
 
     def _run(self, inp: JointInput, cum, noise, use) -> FilterRun:
         g, t_s, q_meas, C_GS = inp.gyro, inp.t_s, inp.q_meas, inp.C_GS

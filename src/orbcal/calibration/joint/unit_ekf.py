@@ -26,7 +26,7 @@ import numpy as np
 
 from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul
 from orbcal.calibration.joint import _unit_ekf_kernels as _k
-from orbcal.calibration.joint.ekf import JACOBIAN_REL_FLOOR, RATE_FLOOR, STAR_SIGMA_FLOOR, screen_star
+from orbcal.calibration.joint.ekf import JACOBIAN_REL_FLOOR, RATE_FLOOR, STAR_SIGMA_FLOOR, screen_star, store_settings
 from orbcal.calibration.joint.noise import gauss_markov_from_meta, remaining_rrw
 from orbcal.calibration.joint.parameters import PRIOR_LIMITED, PRIOR_SIGMA_B, PRIOR_SIGMA_M, undetermined
 from orbcal.calibration.joint.status import GATE_NIS, StarStatus
@@ -103,18 +103,7 @@ class UnitKalmanFilter:
                  gate_nis=GATE_NIS, screen=True, history_dt=1.0, cov_dt_max=1.0, jacobian_window_s=JACOBIAN_WINDOW_S,
                  detect_window_s=10.0, shrink_k=4.0, latency_window_s=JACOBIAN_WINDOW_S,
                  misalignment_process_noise=0.0):
-        self.estimate_latency = estimate_latency
-        self.prior_sigma_b = prior_sigma_b
-        self.prior_sigma_M = prior_sigma_M
-        self.gate_nis = gate_nis
-        self.screen = screen
-        self.history_dt = history_dt
-        self.cov_dt_max = cov_dt_max
-        self.jacobian_window_s = jacobian_window_s
-        self.detect_window_s = detect_window_s
-        self.shrink_k = shrink_k
-        self.latency_window_s = latency_window_s
-        self.misalignment_process_noise = misalignment_process_noise
+        store_settings(self, locals())
 
     def fit(self, ds):
         """Run the filter on ``ds``; returns self with ``result_`` (a :class:`CalibrationResult`),
