@@ -34,30 +34,42 @@ DETECT_S = 10.0
 
 
 @jit
+def _window(t_g, tm, window, a, b):
+    """The window of ``window`` seconds centred on ``tm``, clipped to ``t_g``: the intervals
+    ``a``, ``b`` holding its ends (searched forward from the previous ones: a two-pointer sweep),
+    the ends' fractions ``fa``, ``fb`` in them and its width. Returns ``(a, b, fa, fb, width)``."""
+    n = t_g.shape[0]
+    lo, hi = tm - 0.5 * window, tm + 0.5 * window
+    if lo < t_g[0]:
+        lo = t_g[0]
+    if hi > t_g[n - 1]:
+        hi = t_g[n - 1]
+    while a < n - 2 and t_g[a + 1] <= lo:
+        a += 1
+    while b < n - 2 and t_g[b + 1] <= hi:
+        b += 1
+    fa = (lo - t_g[a]) / (t_g[a + 1] - t_g[a])
+    fb = (hi - t_g[b]) / (t_g[b + 1] - t_g[b])
+    return a, b, fa, fb, hi - lo
+
+
+@jit
+def _window_value(cum, a, b, fa, fb, width, k):
+    """Component ``k`` of the mean rate over a window of :func:`_window` from the cumulative ``cum``."""
+    ca = cum[a, k] + (cum[a + 1, k] - cum[a, k]) * fa
+    cb = cum[b, k] + (cum[b + 1, k] - cum[b, k]) * fb
+    return (cb - ca) / width if width > 0.0 else 0.0
+
+
+@jit
 def _window_mean(t_g, cum, t_m, window, out):
     """``out[i] = (C(t_m + W/2) − C(t_m − W/2)) / width`` with ``C`` the piecewise-linear
     cumulative ``cum`` at ``t_g``, windows clipped to the data (two-pointer sweep)."""
-    n = t_g.shape[0]
-    a = 0
-    b = 0
+    a, b = 0, 0
     for i in range(t_m.shape[0]):
-        lo = t_m[i] - 0.5 * window
-        hi = t_m[i] + 0.5 * window
-        if lo < t_g[0]:
-            lo = t_g[0]
-        if hi > t_g[n - 1]:
-            hi = t_g[n - 1]
-        while a < n - 2 and t_g[a + 1] <= lo:
-            a += 1
-        while b < n - 2 and t_g[b + 1] <= hi:
-            b += 1
-        fa = (lo - t_g[a]) / (t_g[a + 1] - t_g[a])
-        fb = (hi - t_g[b]) / (t_g[b + 1] - t_g[b])
-        width = hi - lo
+        a, b, fa, fb, width = _window(t_g, t_m[i], window, a, b)
         for k in range(3):
-            ca = cum[a, k] + (cum[a + 1, k] - cum[a, k]) * fa
-            cb = cum[b, k] + (cum[b + 1, k] - cum[b, k]) * fb
-            out[i, k] = (cb - ca) / width if width > 0.0 else 0.0
+            out[i, k] = _window_value(cum, a, b, fa, fb, width, k)
 
 
 @jit
@@ -125,40 +137,14 @@ def _mean_shrunk(t_g, cum, per_interval, window, detect, thr2, out):
     """``out[i] = w[i] max(0, 1 − thr2 / w_det[i]²)`` per component, ``w`` and ``w_det`` the
     ``window`` and ``detect`` means of :func:`_window_mean` at the same instants (its
     arithmetic, two sweeps side by side; no ``w_det`` array)."""
-    n = t_g.shape[0]
     a, b, a2, b2 = 0, 0, 0, 0
     for i in range(out.shape[0]):
         tm = 0.5 * (t_g[i + 1] + t_g[i]) if per_interval else t_g[i]
-        lo, hi = tm - 0.5 * window, tm + 0.5 * window
-        lo2, hi2 = tm - 0.5 * detect, tm + 0.5 * detect
-        if lo < t_g[0]:
-            lo = t_g[0]
-        if hi > t_g[n - 1]:
-            hi = t_g[n - 1]
-        if lo2 < t_g[0]:
-            lo2 = t_g[0]
-        if hi2 > t_g[n - 1]:
-            hi2 = t_g[n - 1]
-        while a < n - 2 and t_g[a + 1] <= lo:
-            a += 1
-        while b < n - 2 and t_g[b + 1] <= hi:
-            b += 1
-        while a2 < n - 2 and t_g[a2 + 1] <= lo2:
-            a2 += 1
-        while b2 < n - 2 and t_g[b2 + 1] <= hi2:
-            b2 += 1
-        fa = (lo - t_g[a]) / (t_g[a + 1] - t_g[a])
-        fb = (hi - t_g[b]) / (t_g[b + 1] - t_g[b])
-        fa2 = (lo2 - t_g[a2]) / (t_g[a2 + 1] - t_g[a2])
-        fb2 = (hi2 - t_g[b2]) / (t_g[b2 + 1] - t_g[b2])
-        width, width2 = hi - lo, hi2 - lo2
+        a, b, fa, fb, width = _window(t_g, tm, window, a, b)
+        a2, b2, fa2, fb2, width2 = _window(t_g, tm, detect, a2, b2)
         for c in range(3):
-            ca = cum[a, c] + (cum[a + 1, c] - cum[a, c]) * fa
-            cb = cum[b, c] + (cum[b + 1, c] - cum[b, c]) * fb
-            w = (cb - ca) / width if width > 0.0 else 0.0
-            ca2 = cum[a2, c] + (cum[a2 + 1, c] - cum[a2, c]) * fa2
-            cb2 = cum[b2, c] + (cum[b2 + 1, c] - cum[b2, c]) * fb2
-            wd = (cb2 - ca2) / width2 if width2 > 0.0 else 0.0
+            w = _window_value(cum, a, b, fa, fb, width, c)
+            wd = _window_value(cum, a2, b2, fa2, fb2, width2, c)
             d2 = wd * wd
             out[i, c] = w * ((1.0 - thr2[c] / d2) if d2 > thr2[c] else 0.0)
 
