@@ -16,6 +16,7 @@ import math
 import numpy as np
 
 from orbcal._jit import jit
+from orbcal.calibration.joint._unit_steps import add_bias_noise
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 
 __all__ = ["gain_into", "parity_basis_into", "predict", "update_star", "update_scalar",
@@ -128,28 +129,6 @@ def _phi_row(a, X, j, N, Att, Atp, dT, i_s, i_g, e, ell, cg):
 
 
 @jit
-def _add_bias_noise(P, N, i_v, i_s, G, q_vv, q_vs, q_ss, ch):
-    """The noise of channel ``ch``'s bias state at ``i_v + ch`` whose integral drives ``s``
-    (``i_s``, 0: none) and ``δθ = −G ∫``: ``Q_vv``, ``Q_vs``, ``Q_ss``, ``Q_θv = −G Q_vs``,
-    ``Q_θs = −G Q_ss``, ``Q_θθ += G_i G_iᵀ Q_ss`` (``steps._add_integrated_noise`` per channel)."""
-    iv = i_v + ch
-    P[iv, iv] += q_vv
-    if i_s > 0:
-        js = i_s + ch
-        P[js, js] += q_ss
-        P[js, iv] += q_vs
-        P[iv, js] += q_vs
-    for r in range(3):
-        P[r, iv] -= G[r, ch] * q_vs
-        P[iv, r] -= G[r, ch] * q_vs
-        if i_s > 0:
-            P[r, i_s + ch] -= G[r, ch] * q_ss
-            P[i_s + ch, r] -= G[r, ch] * q_ss
-        for c in range(3):
-            P[r, c] += G[r, ch] * G[c, ch] * q_ss
-
-
-@jit
 def predict(P, n, N, Att, Atp, Aq, dT, G, rrw2, i_s, i_g, co, W, V, rows):
     """``P ← Φ P Φᵀ + Q`` over an accumulated interval (the error state is 0 here: folded).
 
@@ -189,9 +168,9 @@ def predict(P, n, N, Att, Atp, Aq, dT, G, rrw2, i_s, i_g, co, W, V, rows):
     for ch in range(N):
         if rrw2[ch] > 0.0:
             q = rrw2[ch]
-            _add_bias_noise(P, N, 3, i_s, G, q * dT, q * dT * dT / 2.0, q * dT * dT * dT / 3.0, ch)
+            add_bias_noise(P, N, 3, i_s, G, q * dT, q * dT * dT / 2.0, q * dT * dT * dT / 3.0, ch)
         if i_g > 0 and co[3] > 0.0:
-            _add_bias_noise(P, N, i_g, i_s, G, co[3], co[4], co[5], ch)
+            add_bias_noise(P, N, i_g, i_s, G, co[3], co[4], co[5], ch)
 
 
 @jit

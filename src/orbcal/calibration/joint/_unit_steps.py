@@ -12,7 +12,7 @@ from orbcal._jit import jit
 from orbcal.calibration.joint import steps as _s
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 
-__all__ = ["corrected_rates", "predict", "update", "reinit"]
+__all__ = ["corrected_rates", "add_bias_noise", "predict", "update", "reinit"]
 
 
 @jit
@@ -75,21 +75,26 @@ def _phi_rows_sg(v, out, N, ns, ng, i_s, i_g, dT, co):
 
 
 @jit
-def _integrated_noise(P, iv, js, i, G, q_vv, q_vs, q_ss):
-    """Add the noise of gyro ``i``'s bias-like state at ``iv`` whose integral is the state ``js``
-    and which drives ``δθ = −G ∫``: ``Q_vv, Q_vs, Q_ss``, ``Q_θv = −G_i q_vs``, ``Q_θs = −G_i q_ss``,
-    ``Q_θθ += G_i G_iᵀ q_ss`` (first order in the interval's rotation, as the triad's)."""
+def add_bias_noise(P, N, i_v, i_s, G, q_vv, q_vs, q_ss, ch):
+    """The noise of channel ``ch``'s bias state at ``i_v + ch`` whose integral drives ``s``
+    (``i_s``, 0: none) and ``δθ = −G ∫``: ``Q_vv``, ``Q_vs``, ``Q_ss``, ``Q_θv = −G Q_vs``,
+    ``Q_θs = −G Q_ss``, ``Q_θθ += G_i G_iᵀ Q_ss`` (``steps._add_integrated_noise`` per channel;
+    first order in the interval's rotation, as the triad's). The unit batch's and the unit EKF's."""
+    iv = i_v + ch
     P[iv, iv] += q_vv
-    P[js, js] += q_ss
-    P[js, iv] += q_vs
-    P[iv, js] += q_vs
+    if i_s > 0:
+        js = i_s + ch
+        P[js, js] += q_ss
+        P[js, iv] += q_vs
+        P[iv, js] += q_vs
     for r in range(3):
-        P[r, iv] -= G[r, i] * q_vs
-        P[iv, r] -= G[r, i] * q_vs
-        P[r, js] -= G[r, i] * q_ss
-        P[js, r] -= G[r, i] * q_ss
+        P[r, iv] -= G[r, ch] * q_vs
+        P[iv, r] -= G[r, ch] * q_vs
+        if i_s > 0:
+            P[r, i_s + ch] -= G[r, ch] * q_ss
+            P[i_s + ch, r] -= G[r, ch] * q_ss
         for c in range(3):
-            P[r, c] += G[r, i] * G[c, i] * q_ss
+            P[r, c] += G[r, ch] * G[c, ch] * q_ss
 
 
 @jit
@@ -152,11 +157,11 @@ def predict(P, x, n, N, i_s, i_g, Att, Atp, Aq, dT, rrw2, gm_tau, gm_s2, G, W, V
     for i in range(ns):
         if rrw2[i] > 0.0:
             q = rrw2[i]
-            _integrated_noise(P, 3 + i, i_s + i, i, G, q * dT, q * dT * dT / 2.0, q * dT * dT * dT / 3.0)
+            add_bias_noise(P, N, 3, i_s, G, q * dT, q * dT * dT / 2.0, q * dT * dT * dT / 3.0, i)
     for i in range(ng):
         q = gm_s2[i]
         if q > 0.0:
-            _integrated_noise(P, i_g + i, i_s + i, i, G, q * co[3], q * co[4], q * co[5])
+            add_bias_noise(P, N, i_g, i_s, G, q * co[3], q * co[4], q * co[5], i)
 
 
 @jit
