@@ -2,16 +2,24 @@
 
 The true motion is the analytic reference of a manoeuvre list (as
 :func:`orbcal.sim.kinematic.kinematic_dataset`); channel i reads ``m_i · ω_S + b_i + noise``,
-head k ``q_IB ⊗ q_BS_k,actual ⊗ exp(ξ)`` at ``tag − τ``.
+head k ``q_IB ⊗ q_BS_k,actual ⊗ exp(ξ)`` at ``tag − τ``. Also the harnesses the unit and triad
+estimators' tests share: the NEES over 20 seeds (:func:`nees_over_20_seeds`) and a driver's
+numbers with numba's JIT on and off (:func:`runs_with_jit_on_and_off`).
 """
 
+import json
+import os
+import subprocess
+import sys
+
 import numpy as np
+from scipy.stats import chi2
 
 from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul, quat_exp, sign_continuous
 from orbcal.guidance.segments import Manoeuvre, build_segments, reference_series
 from orbcal.telemetry.dataset import Dataset
 
-__all__ = ["cone", "six", "perturb", "sequence", "unit_dataset"]
+__all__ = ["cone", "six", "perturb", "sequence", "unit_dataset", "nees_over_20_seeds", "runs_with_jit_on_and_off"]
 
 
 def cone(n, half_angle=0.955317):  # 54.7356°: the pyramid whose axes sum to an orthogonal frame
@@ -118,3 +126,34 @@ def unit_dataset(seed, H_B, M_S, b, *, manoeuvres=None, q_BS=(1.0, 0, 0, 0), mou
                              gyro_arw=arw if state_noise else None, star_sigma=sig0 if state_noise else None,
                              star_latency_s=tau_prior, **kw)
     return (ds, w_S) if with_rates else ds
+
+
+def nees_over_20_seeds(calibrate, H):
+    """``calibrate`` (dataset → result) on the short datasets of 20 seeds of the unit ``H`` (N, 3):
+    every error of ``[b, vec M]`` inside 4.5σ (asserted); returns the NEES summed over the seeds
+    and the 95 % interval of its χ² (20·4N dof)."""
+    N = H.shape[0]
+    short = sequence(angle=3.1, rate=0.03, accel=0.003, hold=30.0)
+    nees = []
+    for seed in range(20):
+        rng = np.random.default_rng(100 + seed)
+        M, b = perturb(H, rng), rng.normal(0, 1e-4, N)
+        r = calibrate(unit_dataset(seed, H, M, b, manoeuvres=short))
+        e = np.concatenate([r.bias_G, r.M.ravel()]) - np.concatenate([b, M.ravel()])
+        assert np.all(np.abs(e) / np.sqrt(np.diag(r.covariance)) < 4.5)
+        nees.append(e @ np.linalg.solve(r.covariance, e))
+    lo, hi = chi2.ppf([0.025, 0.975], 20 * 4 * N)
+    return np.sum(nees), lo, hi
+
+
+def runs_with_jit_on_and_off(code):
+    """The JSON object a driver ``code`` prints last, run in a fresh interpreter with numba's JIT
+    on and then off (``NUMBA_DISABLE_JIT``): the two objects."""
+    env = dict(os.environ)
+    runs = []
+    for jit_off in ("0", "1"):
+        env["NUMBA_DISABLE_JIT"] = jit_off
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, out.stderr
+        runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    return runs

@@ -9,16 +9,13 @@ filter's own σ.
 """
 
 import dataclasses
-import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numba
 import numpy as np
 import pytest
 from _paper_scenarios import B_G, error_matrix, paper_dataset, paper_manoeuvres
+from _unit_data import runs_with_jit_on_and_off
 
 from orbcal.attitude.quaternion import qmul, quat_exp
 from orbcal.calibration.joint import _ekf_kernels
@@ -214,15 +211,7 @@ print(json.dumps({{"b": r.bias_G.tolist(), "M": r.M.ravel().tolist(), "P": r.cov
 
 def test_same_numbers_with_the_jit_off():
     assert isinstance(_ekf_kernels.run_filter, numba.core.registry.CPUDispatcher)
-    code = DRIVER.format(here=str(Path(__file__).parent))
-    env = dict(os.environ)
-    runs = []
-    for jit_off in ("0", "1"):
-        env["NUMBA_DISABLE_JIT"] = jit_off
-        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
-        assert out.returncode == 0, out.stderr
-        runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
-    a, b = runs
+    a, b = runs_with_jit_on_and_off(DRIVER.format(here=str(Path(__file__).parent)))
     assert a["n"] > 1000
     assert np.allclose(a["b"], b["b"], rtol=0, atol=1e-15)
     assert np.allclose(a["M"], b["M"], rtol=0, atol=1e-13)

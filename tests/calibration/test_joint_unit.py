@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.stats import chi2
 
 from orbcal.attitude.quaternion import dcm_from_quat, quat_exp
 from orbcal.calibration.joint.batch import calibrate_batch
@@ -19,7 +18,7 @@ from orbcal.calibration.joint.unit_bound import unit_bound
 from orbcal.sim.kinematic import kinematic_dataset
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _unit_data import cone, perturb, sequence, six, unit_dataset  # noqa: E402
+from _unit_data import cone, nees_over_20_seeds, perturb, sequence, six, unit_dataset  # noqa: E402
 
 E_TRUE = np.array([[-0.004, 1.0e-3, -2.0e-3], [1.5e-3, 0.003, 8.0e-4], [-1.0e-3, 2.0e-3, -0.002]])
 Q_HEAD_1 = quat_exp(np.array([np.pi / 2, 0.0, 0.0]))  # a second head 90° from the first
@@ -88,20 +87,8 @@ def test_pyramid_two_heads_latency_and_a_failed_gyro_against_truth_and_bound():
 
 @pytest.mark.parametrize("unit", ["pyramid", "six"])
 def test_nees_over_20_seeds(unit):
-    H = cone(4) if unit == "pyramid" else six()
-    N = H.shape[0]
-    short = sequence(angle=3.1, rate=0.03, accel=0.003, hold=30.0)
-    nees = []
-    for seed in range(20):
-        rng = np.random.default_rng(100 + seed)
-        M, b = perturb(H, rng), rng.normal(0, 1e-4, N)
-        r = calibrate_batch(unit_dataset(seed, H, M, b, manoeuvres=short))
-        e = _params(r) - np.concatenate([b, M.ravel()])
-        assert np.all(np.abs(e) / np.sqrt(np.diag(r.covariance)) < 4.5)
-        nees.append(e @ np.linalg.solve(r.covariance, e))
-    dof = 20 * 4 * N
-    lo, hi = chi2.ppf([0.025, 0.975], dof)
-    assert lo < np.sum(nees) < hi, (np.sum(nees), lo, hi)
+    total, lo, hi = nees_over_20_seeds(calibrate_batch, cone(4) if unit == "pyramid" else six())
+    assert lo < total < hi, (total, lo, hi)
 
 
 def test_six_gyros_two_heads_and_a_jumping_gyro_against_truth_and_bound():

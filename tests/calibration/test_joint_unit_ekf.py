@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.stats import chi2
 
 from orbcal.attitude.quaternion import dcm_from_quat, quat_exp
 from orbcal.calibration.joint.batch import calibrate_batch
@@ -24,7 +23,15 @@ from orbcal.errors import ScenarioError
 from orbcal.sim.kinematic import kinematic_dataset
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _unit_data import cone, perturb, sequence, six, unit_dataset  # noqa: E402
+from _unit_data import (  # noqa: E402
+    cone,
+    nees_over_20_seeds,
+    perturb,
+    runs_with_jit_on_and_off,
+    sequence,
+    six,
+    unit_dataset,
+)
 
 E_TRUE = np.array([[-0.004, 1.0e-3, -2.0e-3], [1.5e-3, 0.003, 8.0e-4], [-1.0e-3, 2.0e-3, -0.002]])
 Q_HEAD_1 = quat_exp(np.array([np.pi / 2, 0.0, 0.0]))  # a second head 90° from the first
@@ -131,19 +138,8 @@ def test_the_parity_determines_the_bias_direction_the_stars_cannot_see():
 
 @pytest.mark.parametrize("unit", ["pyramid", "six"])
 def test_nees_over_20_seeds(unit):
-    H = cone(4) if unit == "pyramid" else six()
-    N = H.shape[0]
-    short = sequence(angle=3.1, rate=0.03, accel=0.003, hold=30.0)
-    nees = []
-    for seed in range(20):
-        rng = np.random.default_rng(100 + seed)
-        M, b = perturb(H, rng), rng.normal(0, 1e-4, N)
-        r = calibrate_unit_ekf(unit_dataset(seed, H, M, b, manoeuvres=short))
-        e = _params(r) - np.concatenate([b, M.ravel()])
-        assert np.all(np.abs(e) / np.sqrt(np.diag(r.covariance)) < 4.5)
-        nees.append(e @ np.linalg.solve(r.covariance, e))
-    lo, hi = chi2.ppf([0.025, 0.975], 20 * 4 * N)
-    assert lo < np.sum(nees) < hi, (np.sum(nees), lo, hi)
+    total, lo, hi = nees_over_20_seeds(calibrate_unit_ekf, cone(4) if unit == "pyramid" else six())
+    assert lo < total < hi, (total, lo, hi)
 
 
 @pytest.fixture(scope="module")
@@ -204,24 +200,12 @@ print(json.dumps({{"b": r.bias_G.tolist(), "M": r.M.ravel().tolist(), "P": r.cov
 
 
 def test_same_numbers_with_the_jit_off():
-    import json
-    import os
-    import subprocess
-
     import numba
 
     from orbcal.calibration.joint import _unit_ekf_kernels
 
     assert isinstance(_unit_ekf_kernels.run_unit_filter, numba.core.registry.CPUDispatcher)
-    code = DRIVER.format(here=str(Path(__file__).parent))
-    env = dict(os.environ)
-    runs = []
-    for jit_off in ("0", "1"):
-        env["NUMBA_DISABLE_JIT"] = jit_off
-        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
-        assert out.returncode == 0, out.stderr
-        runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
-    a, b = runs
+    a, b = runs_with_jit_on_and_off(DRIVER.format(here=str(Path(__file__).parent)))
     assert a["n"] > 800
     np.testing.assert_allclose(a["b"], b["b"], rtol=0, atol=1e-14)
     np.testing.assert_allclose(a["M"], b["M"], rtol=0, atol=1e-12)
