@@ -192,7 +192,7 @@ def _pass(t_g, g_a, g_b, off_b, b_G, correct, w_j, t_s, q_meas, use, j0, Minv, a
                     wc[k] = ra[k] + (rb[k] - ra[k]) * fa
                     we[k] = ra[k] + (rb[k] - ra[k]) * fe
                 if cov:
-                    _s.substep(wc, we, w_j[i], h, Minv, GG, arw2, Att, Atp, Aq, phi, C, A, T3, T12)
+                    _s.substep(wc, we, w_j[i], h, Minv, 3, arw2 * h, GG, Att, Atp, Aq, phi, C, A, T3, T12)
                 else:
                     coning_increment_into(wc, we, h, phi)
                 if estimate:

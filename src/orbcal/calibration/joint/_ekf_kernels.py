@@ -344,7 +344,7 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
                     correct_into(Minv, v[2], b, v[4])
                     correct_into(Minv, v[3], b, v[5])
                     jacobian_rate(Minv, b, avg_w[i], avg_d[i], thr2, k2, rel2, pq, v[6], v[7])
-                substep(v[4], v[5], v[6], h, Minv, GG, arw2, Att, Atp, Aq, v[0], C, A, T3, T12)
+                substep(v[4], v[5], v[6], h, Minv, 3, arw2 * h, GG, Att, Atp, Aq, v[0], C, A, T3, T12)
                 qpropagate_inplace(q, v[0])
                 dT += h
                 for k in range(3):

@@ -36,7 +36,7 @@ from orbcal.calibration.joint._unit_ekf_steps import (
     update_star,
 )
 from orbcal.calibration.joint.status import ACCEPTED, INIT, SCREENED, UNUSED, gate_outcome
-from orbcal.calibration.joint.steps import gm_coefficients, gyro_step
+from orbcal.calibration.joint.steps import gm_coefficients, substep
 
 __all__ = ["run_unit_filter", "QUEUE"]
 
@@ -260,7 +260,7 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
                         a3 += G[r, c] * (yD[i, c] - bg[c])
                     wc[r], we[r], oW[r], oD[r] = a0, a1, a2, a3
                 jacobian_rate(I3, z3, oW, oD, thr2[p], k2, rel2, pq, wj, tmp)
-                gyro_step(wc, we, wj, h, G, N, h, GQs[p], Att, Atp, Aq, phi, Cm, Aw, T3, Tp)
+                substep(wc, we, wj, h, G, N, h, GQs[p], Att, Atp, Aq, phi, Cm, Aw, T3, Tp)
                 qpropagate_inplace(q, phi)
                 for k in range(3):
                     w_last[k] = we[k]

@@ -149,7 +149,7 @@ def unit_pass(t_g, w_a, w_b, w_j, pat, Gs, GQs, t_s, q_meas, head, Rh, Ch, w_tau
                     wc[k] = w_a[i, k] + (w_b[i, k] - w_a[i, k]) * fa
                     we[k] = w_a[i, k] + (w_b[i, k] - w_a[i, k]) * fe
                 if cov:
-                    _s.gyro_step(wc, we, w_j[i], h, Gs[pat[i]], N, h, GQs[pat[i]], Att, Atp, Aq, phi, C, A, T3, Tp)
+                    _s.substep(wc, we, w_j[i], h, Gs[pat[i]], N, h, GQs[pat[i]], Att, Atp, Aq, phi, C, A, T3, Tp)
                 else:
                     coning_increment_into(wc, we, h, phi)
                 qpropagate_inplace(q, phi)

@@ -3,7 +3,7 @@ equations are in its docstring): the corrected rates, the structured covariance 
 (only the rows and columns of δθ, δs and δg change), the Kalman update with ``H = [I, C_k, −ω]``
 and a full 3x3 ``R``, the attitude restart. The generalisation of ``steps.py`` to N channels,
 several heads, the latency and a Gauss-Markov bias per gyro; one gyro step accumulated into the
-transition over a star interval is ``steps.gyro_step`` (the triad's and the unit EKF's too).
+transition over a star interval is ``steps.substep`` (the triad's and the unit EKF's too).
 """
 
 import numpy as np

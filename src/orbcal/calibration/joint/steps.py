@@ -16,26 +16,18 @@ from orbcal.attitude.kernels import coning_increment_into, dcm_exp_neg_into, qco
 from orbcal.calibration.joint.status import UNUSED
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 
-__all__ = ["substep", "gyro_step", "predict", "predict_gm", "gm_coefficients", "update", "reinit", "pair_consistent",
+__all__ = ["substep", "predict", "predict_gm", "gm_coefficients", "update", "reinit", "pair_consistent",
            "start_pass"]
 
 
 @jit
-def substep(w0, w1, wj, h, Minv, GG, arw2, Att, Atp, Aq, phi, C, A, T3, T12):
-    """Accumulate one gyro step of length ``h`` (rate ``w0`` → ``w1`` linearly, Jacobian
-    rate ``wj``) into ``Att`` (3x3), ``Atp`` (3x12), ``Aq`` (3x3); the step's rotation
-    vector (with the coning term ``h²/12 w0 × w1``) is left in ``phi``. :func:`gyro_step`
-    with ``G = M⁻¹`` and the step's noise ``σ_v² h GG``."""
-    gyro_step(w0, w1, wj, h, Minv, 3, arw2 * h, GG, Att, Atp, Aq, phi, C, A, T3, T12)
-
-
-@jit
-def gyro_step(w0, w1, wj, h, G, N, s, Q, Att, Atp, Aq, phi, C, A, T3, Tp):
+def substep(w0, w1, wj, h, G, N, s, Q, Att, Atp, Aq, phi, C, A, T3, Tp):
     """One gyro step of length ``h`` (rate ``w0`` → ``w1`` linearly, Jacobian rate ``wj``)
     accumulated into ``Att`` (3x3), ``Atp`` (3x4N: ``[δb (N), vec δM (3N, row-major)]``) and
     ``Aq`` (3x3) of a unit whose rate is ``ω̂ = G (ω* − b)`` (``G`` 3xN: ``M⁻¹`` of a triad, the
-    least-squares gain of N channels) and whose step noise is ``s Q`` (3x3); the step's rotation
-    vector (with the coning term ``h²/12 w0 × w1``) is left in ``phi``. ``C`` (3x3), ``A``
+    least-squares gain of N channels) and whose step noise is ``s Q`` (3x3: the triad's
+    ``σ_v² h M⁻¹M⁻ᵀ``, the unit's ``h G diag(σ²) Gᵀ``); the step's rotation vector (with the
+    coning term ``h²/12 w0 × w1``) is left in ``phi``. ``C`` (3x3), ``A``
     (3xN), ``T3`` (3x3), ``Tp`` (3x4N) work. A zero column of ``G`` (a missing channel) adds
     nothing to ``Atp``."""
     coning_increment_into(w0, w1, h, phi)
