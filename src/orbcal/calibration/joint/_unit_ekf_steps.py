@@ -16,10 +16,10 @@ import math
 import numpy as np
 
 from orbcal._jit import jit
-from orbcal.attitude.kernels import coning_increment_into, dcm_exp_neg_into
+from orbcal.calibration.joint._unit_steps import add_bias_noise
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 
-__all__ = ["gain_into", "parity_basis_into", "substep", "predict", "update_star", "update_scalar",
+__all__ = ["gain_into", "parity_basis_into", "predict", "update_star", "update_scalar",
            "rate_forms_into", "restart_attitude", "record"]
 
 
@@ -108,44 +108,6 @@ def parity_basis_into(M, mask, sig, V0, D, U, Mw, A):
 
 
 @jit
-def substep(w0, w1, wj, h, G, GQ, N, Att, Atp, Aq, phi, C, A, T3, Tp):
-    """Accumulate one gyro step into ``Att`` (3x3), ``Atp`` (3x4N), ``Aq`` (3x3) (``steps.substep``
-    with ``M̂⁻¹`` replaced by ``G``, 3xN); the step's rotation vector is left in ``phi``."""
-    coning_increment_into(w0, w1, h, phi)
-    dcm_exp_neg_into(phi, C)
-    for c in range(N):  # A = −h (I − [φ×]/2) G
-        m0, m1, m2 = G[0, c], G[1, c], G[2, c]
-        A[0, c] = -h * (m0 - 0.5 * (-phi[2] * m1 + phi[1] * m2))
-        A[1, c] = -h * (m1 - 0.5 * (phi[2] * m0 - phi[0] * m2))
-        A[2, c] = -h * (m2 - 0.5 * (-phi[1] * m0 + phi[0] * m1))
-    for r in range(3):
-        for c in range(3):
-            T3[r, c] = C[r, 0] * Att[0, c] + C[r, 1] * Att[1, c] + C[r, 2] * Att[2, c]
-    for r in range(3):
-        for c in range(3):
-            Att[r, c] = T3[r, c]
-    npg = 4 * N
-    for r in range(3):
-        for c in range(npg):
-            Tp[r, c] = C[r, 0] * Atp[0, c] + C[r, 1] * Atp[1, c] + C[r, 2] * Atp[2, c]
-    for r in range(3):
-        for i in range(N):
-            a = A[r, i]
-            Tp[r, i] += a
-            Tp[r, N + 3 * i] += a * wj[0]
-            Tp[r, N + 3 * i + 1] += a * wj[1]
-            Tp[r, N + 3 * i + 2] += a * wj[2]
-        for c in range(npg):
-            Atp[r, c] = Tp[r, c]
-    for r in range(3):
-        for c in range(3):
-            T3[r, c] = C[r, 0] * Aq[0, c] + C[r, 1] * Aq[1, c] + C[r, 2] * Aq[2, c]
-    for r in range(3):
-        for c in range(3):
-            Aq[r, c] = T3[r, 0] * C[c, 0] + T3[r, 1] * C[c, 1] + T3[r, 2] * C[c, 2] + h * GQ[r, c]
-
-
-@jit
 def _phi_row(a, X, j, N, Att, Atp, dT, i_s, i_g, e, ell, cg):
     """Row ``a`` of the transition's changed rows (0-2 δθ, then δs (N), then δg (N)) applied to the
     vector ``X[j]`` (read in place: no array views in the inner loop)."""
@@ -164,28 +126,6 @@ def _phi_row(a, X, j, N, Att, Atp, dT, i_s, i_g, e, ell, cg):
             acc += ell * X[j, i_g + k]
         return acc
     return e * X[j, i_g + k - N]
-
-
-@jit
-def _add_bias_noise(P, N, i_v, i_s, G, q_vv, q_vs, q_ss, ch):
-    """The noise of channel ``ch``'s bias state at ``i_v + ch`` whose integral drives ``s``
-    (``i_s``, 0: none) and ``δθ = −G ∫``: ``Q_vv``, ``Q_vs``, ``Q_ss``, ``Q_θv = −G Q_vs``,
-    ``Q_θs = −G Q_ss``, ``Q_θθ += G_i G_iᵀ Q_ss`` (``steps._add_integrated_noise`` per channel)."""
-    iv = i_v + ch
-    P[iv, iv] += q_vv
-    if i_s > 0:
-        js = i_s + ch
-        P[js, js] += q_ss
-        P[js, iv] += q_vs
-        P[iv, js] += q_vs
-    for r in range(3):
-        P[r, iv] -= G[r, ch] * q_vs
-        P[iv, r] -= G[r, ch] * q_vs
-        if i_s > 0:
-            P[r, i_s + ch] -= G[r, ch] * q_ss
-            P[i_s + ch, r] -= G[r, ch] * q_ss
-        for c in range(3):
-            P[r, c] += G[r, ch] * G[c, ch] * q_ss
 
 
 @jit
@@ -228,9 +168,9 @@ def predict(P, n, N, Att, Atp, Aq, dT, G, rrw2, i_s, i_g, co, W, V, rows):
     for ch in range(N):
         if rrw2[ch] > 0.0:
             q = rrw2[ch]
-            _add_bias_noise(P, N, 3, i_s, G, q * dT, q * dT * dT / 2.0, q * dT * dT * dT / 3.0, ch)
+            add_bias_noise(P, N, 3, i_s, G, q * dT, q * dT * dT / 2.0, q * dT * dT * dT / 3.0, ch)
         if i_g > 0 and co[3] > 0.0:
-            _add_bias_noise(P, N, i_g, i_s, G, co[3], co[4], co[5], ch)
+            add_bias_noise(P, N, i_g, i_s, G, co[3], co[4], co[5], ch)
 
 
 @jit

@@ -1,19 +1,18 @@
 """Numba step kernels of the unit batch filter (``_unit_kernels.unit_pass`` calls them; the
-equations are in its docstring): the corrected rates, one gyro step accumulated into the
-transition over a star interval, the structured covariance prediction (only the rows and
-columns of δθ, δs and δg change), the Kalman update with ``H = [I, C_k, −ω]`` and a full 3x3
-``R``, the attitude restart. The generalisation of ``steps.py`` to N channels, several heads,
-the latency and a Gauss-Markov bias per gyro.
+equations are in its docstring): the corrected rates, the structured covariance prediction
+(only the rows and columns of δθ, δs and δg change), the Kalman update with ``H = [I, C_k, −ω]``
+and a full 3x3 ``R``, the attitude restart. The generalisation of ``steps.py`` to N channels,
+several heads, the latency and a Gauss-Markov bias per gyro; one gyro step accumulated into the
+transition over a star interval is ``steps.substep`` (the triad's and the unit EKF's too).
 """
 
 import numpy as np
 
 from orbcal._jit import jit
-from orbcal.attitude.kernels import coning_increment_into, dcm_exp_neg_into
 from orbcal.calibration.joint import steps as _s
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 
-__all__ = ["corrected_rates", "substep", "predict", "update", "reinit"]
+__all__ = ["corrected_rates", "add_bias_noise", "predict", "update", "reinit"]
 
 
 @jit
@@ -38,45 +37,6 @@ def corrected_rates(data, b, Gs, pat, rate, w_a, w_b, w_mid):
             w_a[i, k] = a
             w_b[i, k] = e
             w_mid[i, k] = 0.5 * (a + e)
-
-
-@jit
-def substep(w0, w1, wj, h, G, GQ, N, Att, Atp, Aq, phi, C, A, T3, Tp):
-    """Accumulate one gyro step into ``Att`` (3x3), ``Atp`` (3x4N), ``Aq`` (3x3)."""
-    coning_increment_into(w0, w1, h, phi)
-    dcm_exp_neg_into(phi, C)
-    # A = −h (I − [φ×]/2) G   (3 x N)
-    for c in range(N):
-        m0, m1, m2 = G[0, c], G[1, c], G[2, c]
-        A[0, c] = -h * (m0 - 0.5 * (-phi[2] * m1 + phi[1] * m2))
-        A[1, c] = -h * (m1 - 0.5 * (phi[2] * m0 - phi[0] * m2))
-        A[2, c] = -h * (m2 - 0.5 * (-phi[1] * m0 + phi[0] * m1))
-    for r in range(3):
-        for c in range(3):
-            T3[r, c] = C[r, 0] * Att[0, c] + C[r, 1] * Att[1, c] + C[r, 2] * Att[2, c]
-    for r in range(3):
-        for c in range(3):
-            Att[r, c] = T3[r, c]
-    npg = 4 * N
-    for r in range(3):
-        for c in range(npg):
-            Tp[r, c] = C[r, 0] * Atp[0, c] + C[r, 1] * Atp[1, c] + C[r, 2] * Atp[2, c]
-    for r in range(3):
-        for i in range(N):
-            a = A[r, i]
-            if a != 0.0:
-                Tp[r, i] += a
-                Tp[r, N + 3 * i] += a * wj[0]
-                Tp[r, N + 3 * i + 1] += a * wj[1]
-                Tp[r, N + 3 * i + 2] += a * wj[2]
-        for c in range(npg):
-            Atp[r, c] = Tp[r, c]
-    for r in range(3):
-        for c in range(3):
-            T3[r, c] = C[r, 0] * Aq[0, c] + C[r, 1] * Aq[1, c] + C[r, 2] * Aq[2, c]
-    for r in range(3):
-        for c in range(3):
-            Aq[r, c] = T3[r, 0] * C[c, 0] + T3[r, 1] * C[c, 1] + T3[r, 2] * C[c, 2] + h * GQ[r, c]
 
 
 @jit
@@ -115,21 +75,26 @@ def _phi_rows_sg(v, out, N, ns, ng, i_s, i_g, dT, co):
 
 
 @jit
-def _integrated_noise(P, iv, js, i, G, q_vv, q_vs, q_ss):
-    """Add the noise of gyro ``i``'s bias-like state at ``iv`` whose integral is the state ``js``
-    and which drives ``δθ = −G ∫``: ``Q_vv, Q_vs, Q_ss``, ``Q_θv = −G_i q_vs``, ``Q_θs = −G_i q_ss``,
-    ``Q_θθ += G_i G_iᵀ q_ss`` (first order in the interval's rotation, as the triad's)."""
+def add_bias_noise(P, N, i_v, i_s, G, q_vv, q_vs, q_ss, ch):
+    """The noise of channel ``ch``'s bias state at ``i_v + ch`` whose integral drives ``s``
+    (``i_s``, 0: none) and ``δθ = −G ∫``: ``Q_vv``, ``Q_vs``, ``Q_ss``, ``Q_θv = −G Q_vs``,
+    ``Q_θs = −G Q_ss``, ``Q_θθ += G_i G_iᵀ Q_ss`` (``steps._add_integrated_noise`` per channel;
+    first order in the interval's rotation, as the triad's). The unit batch's and the unit EKF's."""
+    iv = i_v + ch
     P[iv, iv] += q_vv
-    P[js, js] += q_ss
-    P[js, iv] += q_vs
-    P[iv, js] += q_vs
+    if i_s > 0:
+        js = i_s + ch
+        P[js, js] += q_ss
+        P[js, iv] += q_vs
+        P[iv, js] += q_vs
     for r in range(3):
-        P[r, iv] -= G[r, i] * q_vs
-        P[iv, r] -= G[r, i] * q_vs
-        P[r, js] -= G[r, i] * q_ss
-        P[js, r] -= G[r, i] * q_ss
+        P[r, iv] -= G[r, ch] * q_vs
+        P[iv, r] -= G[r, ch] * q_vs
+        if i_s > 0:
+            P[r, i_s + ch] -= G[r, ch] * q_ss
+            P[i_s + ch, r] -= G[r, ch] * q_ss
         for c in range(3):
-            P[r, c] += G[r, i] * G[c, i] * q_ss
+            P[r, c] += G[r, ch] * G[c, ch] * q_ss
 
 
 @jit
@@ -192,11 +157,11 @@ def predict(P, x, n, N, i_s, i_g, Att, Atp, Aq, dT, rrw2, gm_tau, gm_s2, G, W, V
     for i in range(ns):
         if rrw2[i] > 0.0:
             q = rrw2[i]
-            _integrated_noise(P, 3 + i, i_s + i, i, G, q * dT, q * dT * dT / 2.0, q * dT * dT * dT / 3.0)
+            add_bias_noise(P, N, 3, i_s, G, q * dT, q * dT * dT / 2.0, q * dT * dT * dT / 3.0, i)
     for i in range(ng):
         q = gm_s2[i]
         if q > 0.0:
-            _integrated_noise(P, i_g + i, i_s + i, i, G, q * co[3], q * co[4], q * co[5])
+            add_bias_noise(P, N, i_g, i_s, G, q * co[3], q * co[4], q * co[5], i)
 
 
 @jit
