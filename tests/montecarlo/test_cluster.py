@@ -94,3 +94,27 @@ def test_a_scheduler_that_does_not_answer_is_bad_input(scenario_path, tmp_path):
         r = CliRunner().invoke(app, ["montecarlo", str(scenario_path), "--out", str(tmp_path / "x"), "--scheduler",
                                      "tcp://127.0.0.1:1", *ARGS])
     assert r.exit_code == 2 and "--scheduler tcp://127.0.0.1:1" in r.output
+
+
+def test_a_local_cluster_starts_quietly_when_port_8787_is_taken():
+    # distributed's scheduler serves HTTP (health, metrics) on 8787 by default, and only warns
+    # when it is taken (another cluster, a second campaign): the local cluster uses a free port
+    import socket
+    import warnings
+
+    from orbcal.montecarlo.campaign import _close, open_client
+
+    with socket.socket() as s:
+        try:
+            s.bind(("0.0.0.0", 8787))
+        except OSError:
+            pass  # already taken by someone else: the same situation
+        s.listen()
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            client, cluster = open_client(workers=1)
+        try:
+            assert client.submit(sum, [1, 2]).result() == 3
+            assert cluster.scheduler.http_server.port != 8787
+        finally:
+            _close(client, cluster)

@@ -148,8 +148,10 @@ def open_client(scheduler=None, workers=None):
     n = local_cores() if workers is None else int(workers)
     if n < 1:
         raise OrbcalInputError(f"--workers: must be >= 1, got {n}")
+    # no dashboard, and the scheduler's HTTP server (health, metrics) on a free port: its default
+    # 8787 may be taken (another cluster, a second campaign), which distributed only warns about
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR)
+                           scheduler_kwargs={"dashboard_address": ":0"}, silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
