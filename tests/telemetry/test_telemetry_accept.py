@@ -309,3 +309,17 @@ def test_truth_table_without_truth_json_is_not_loaded(tmp_path):
     folder = make(tmp_path, files={"truth.csv": "t,q0,q1,q2,q3,wx,wy,wz\n0,1,0,0,0,0,0,0\n"})
     d = read_dataset(folder)
     assert d.truth is None and d.warnings == ("truth.csv: present without truth.json, not loaded",)
+
+
+def test_star_samples_outside_the_gyro_record_are_kept_counted_and_warned(tmp_path):
+    # the estimators propagate the attitude on the gyro only: a star sample before the first or
+    # after the last gyro sample cannot be used; it is never lost silently
+    star = STAR_CSV.splitlines(keepends=True)
+    last_t = float(GYRO_CSV.strip().splitlines()[-1].split(",")[0])
+    star_late = "".join(star) + f"{last_t + 0.5},1,0,0,0,1\n"
+    ds = read_dataset(make(tmp_path, star=star_late))
+    assert len(ds.star.t) == len(star)  # kept: the header line gives way to the added row
+    w = [x for x in ds.warnings if "outside the gyro record" in x]
+    assert w == [f"star.csv: 1 sample outside the gyro record (0 before t = 0 s, 1 after t = {last_t:g} s): "
+                 "kept in the dataset, not used by the estimators"]
+    assert not [x for x in read_dataset(make(tmp_path / "ok")).warnings if "outside" in x]

@@ -25,7 +25,8 @@ from orbcal.telemetry.dataset import GyroStream, StarStream
 
 __all__ = [
     "GYRO_SPEC", "STAR_SPEC", "RATE_COLUMNS", "INCREMENT_COLUMNS", "QUAT_COLUMNS", "HEAD",
-    "gyro_stream", "star_stream", "check_increasing", "check_overlap", "array_table", "STAR_NORM_TOL",
+    "gyro_stream", "star_stream", "check_increasing", "check_overlap", "outside_gyro_record", "array_table",
+    "STAR_NORM_TOL",
     "numbered_columns", "channel_valid_columns", "gyro_layout", "check_increasing_per_head",
 ]
 
@@ -353,6 +354,19 @@ def check_overlap(t_gyro: np.ndarray, t_star: np.ndarray, gyro_name: str, star_n
         f"{format_value(t_gyro[0])} to {format_value(t_gyro[-1])} s, star t from {format_value(t_star[0])} to "
         f"{format_value(t_star[-1])} s{shift}), expected a common time span"
     )
+
+
+def outside_gyro_record(t_gyro: np.ndarray, t_star: np.ndarray, star_name: str) -> list[str]:
+    """A warning (or none) counting the star samples before the first or after the last gyro
+    sample: no estimator can use them (nothing propagates the attitude there)."""
+    before = int(np.searchsorted(t_star, t_gyro[0], side="left"))
+    after = int(t_star.size - np.searchsorted(t_star, t_gyro[-1], side="right"))
+    if before + after == 0:
+        return []
+    n = before + after
+    return [f"{star_name}: {n} sample{'s' if n > 1 else ''} outside the gyro record ({before} before t = "
+            f"{format_value(t_gyro[0])} s, {after} after t = {format_value(t_gyro[-1])} s): kept in the "
+            "dataset, not used by the estimators"]
 
 
 def array_table(name: str, columns: Mapping[str, np.ndarray], valid=None) -> RawTable:

@@ -31,6 +31,7 @@ from orbcal.telemetry._streams import (
     check_overlap,
     gyro_stream,
     numbered_columns,
+    outside_gyro_record,
     star_stream,
 )
 from orbcal.telemetry._tables import RawTable, find_table, read_table
@@ -97,6 +98,7 @@ def _assemble(gyro_tab: RawTable, star_tab: RawTable, meta: Meta, *, truth=None,
     gyro, rejected_gyro, warn_gyro = gyro_stream(gyro_tab)
     star, rejected_star, warn_star = star_stream(star_tab, meta.star_latency_s)
     check_overlap(gyro.t, star.t, gyro_tab.name, star_tab.name, meta.star_latency_s)
+    warn_star = warn_star + outside_gyro_record(gyro.t, star.t, star_tab.name)
     spec = _check_gyro_meta(meta, gyro.n_channels, gyro_tab.name)
     heads, q_BS, star_sigma, warn_heads = _heads(meta, star)
     if star_sigma is not spec.star_sigma:
