@@ -20,7 +20,10 @@ def bsk():
 def test_counts(bsk):
     assert bsk.data_summary()["gyro_samples"] == 54000
     assert bsk.data_summary()["star_samples"] == 27001
-    assert bsk.rejected_gyro_samples == 0 and bsk.rejected_star_samples == 0 and bsk.warnings == ()
+    assert bsk.rejected_gyro_samples == 0 and bsk.rejected_star_samples == 0
+    # Basilisk's first star sample (t = 0) precedes its first gyro sample (t = 0.1 s): kept, said
+    assert bsk.warnings == ("star.csv: 1 sample outside the gyro record (1 before t = 0.1 s, 0 after t = 5400 s): "
+                            "kept in the dataset, not used by the estimators",)
     assert bsk.gyro.kind == "rate"
     assert bsk.span_s == pytest.approx(5400.0 - 0.1, abs=1e-9)
 

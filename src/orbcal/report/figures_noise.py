@@ -64,17 +64,22 @@ def fig_allan(result, *, title=None):
                           label=f"ML Gauss-Markov + white ({what}, τc {ml.tau_c:.0f} s)")
             ax.axvspan(fit.tau_range[0], fit.tau_range[1], color="0.92", zorder=-10)
             sel = " (selected)" if name == result.selected else ""
-            ax.set_title(f"{_TITLES.get(name, name)}{sel}, {AXIS_NAMES[i]}", fontsize=9)
-            ax.set_xlabel("τ (s)")
-            ax.grid(True, which="major", lw=0.3)
-            ax.xaxis.set_minor_locator(NullLocator())  # log minor ticks cost seconds to lay out
-            ax.yaxis.set_minor_locator(NullLocator())
-            if i == 0:
-                ax.set_ylabel("Allan deviation (°/h)")
-            ax.legend(fontsize=6, loc="upper right")
+            _dress(ax, f"{_TITLES.get(name, name)}{sel}, {AXIS_NAMES[i]}", i, "upper right")
     if title:
         fig.suptitle(title)
     return fig
+
+
+def _dress(ax, title, i, legend_loc):
+    """Title, τ axis, grid, the y label on the first panel, legend."""
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("τ (s)")
+    ax.grid(True, which="major", lw=0.3)
+    ax.xaxis.set_minor_locator(NullLocator())  # log minor ticks cost seconds to lay out
+    ax.yaxis.set_minor_locator(NullLocator())
+    if i == 0:
+        ax.set_ylabel("Allan deviation (°/h)")
+    ax.legend(fontsize=6, loc=legend_loc)
 
 
 def fig_allan_document(doc, *, title=None):
@@ -115,14 +120,7 @@ def fig_allan_document(doc, *, title=None):
         if "gauss_markov_ml_adev" in c:
             ax.loglog(tau, np.asarray(c["gauss_markov_ml_adev"]) / DEG_PER_H, "-.", color="tab:orange", lw=1.2,
                       label=f"ML Gauss-Markov + white ({what}, τc {gm['tau_c_s']:.0f} s)")
-        ax.set_title(f"{_TITLES.get(name, name)}, {AXIS_NAMES[i]}", fontsize=9)
-        ax.set_xlabel("τ (s)")
-        ax.grid(True, which="major", lw=0.3)
-        ax.xaxis.set_minor_locator(NullLocator())
-        ax.yaxis.set_minor_locator(NullLocator())
-        if i == 0:
-            ax.set_ylabel("Allan deviation (°/h)")
-        ax.legend(fontsize=6, loc="lower left")
+        _dress(ax, f"{_TITLES.get(name, name)}, {AXIS_NAMES[i]}", i, "lower left")
     if title:
         fig.suptitle(title)
     return fig
