@@ -102,6 +102,21 @@ def _to_segments(manoeuvres):
     return man
 
 
+def _plan_samples(manoeuvres, params, q_IB0, until, gyro_hz):
+    """The plan laid out and sampled: ``(table, gyro_hz, t_g, t_s, omega_S)``, the segment
+    table from ``q_IB0`` (default ``params.q_IB0``), the gyro rate (Hz), the gyro and star
+    sample times (s) and the reference rate in the nominal tracker frame ``ω_S = C_SB ω_B``
+    (``len(t_g)`` x 3, rad/s, row-wise)."""
+    q0 = params.q_IB0 if q_IB0 is None else np.asarray(q_IB0, float)
+    table = build_segments(_to_segments(manoeuvres), q0, until=until)
+    T = table.t_end
+    hz = params.gyro_hz if gyro_hz is None else float(gyro_hz)
+    t_g = np.arange(int(np.floor(T * hz + 1e-9)) + 1) / hz
+    t_s = np.arange(int(np.floor(T * params.star_hz + 1e-9)) + 1) / params.star_hz
+    _, w_R, _ = reference_series(table, t_g)
+    return table, hz, t_g, t_s, w_R @ dcm_from_quat(params.q_BS)
+
+
 def _contract_transform(C_GS):
     """``T`` (12, 12) with ``[b, vec E] = T [b, vec M]`` (row-major): ``E = M C_GSᵀ − I``."""
     T = np.zeros((12, 12))
@@ -152,16 +167,8 @@ def evaluate_plan(manoeuvres, params, *, q_IB0=None, until=None, outages=False, 
         raise OrbcalInputError("plan --evaluate: the sensors are a unit of single-axis gyros or several tracker "
                                "heads: their bound is orbcal.planning.unit.evaluate_unit_plan (per gyro), not the "
                                "triad's table")
-    segs = _to_segments(manoeuvres)
-    q0 = params.q_IB0 if q_IB0 is None else np.asarray(q_IB0, float)
-    table = build_segments(segs, q0, until=until)
+    table, hz, t_g, t_s, omega_S = _plan_samples(manoeuvres, params, q_IB0, until, gyro_hz)
     T = table.t_end
-    hz = params.gyro_hz if gyro_hz is None else float(gyro_hz)
-    t_g = np.arange(int(np.floor(T * hz + 1e-9)) + 1) / hz
-    t_s = np.arange(int(np.floor(T * params.star_hz + 1e-9)) + 1) / params.star_hz
-    _, w_R, _ = reference_series(table, t_g)
-    C_BS = dcm_from_quat(params.q_BS)
-    omega_S = w_R @ C_BS  # ω_S = C_SB ω_B, row-wise
     ok, why = predicted_star_fixes(table, t_s, params)
     t_used = t_s[ok] if outages else t_s
     rrw = params.equivalent_rrw if rrw is None else float(rrw)

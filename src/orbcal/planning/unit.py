@@ -23,7 +23,7 @@ from orbcal.calibration.joint.noise import remaining_rrw
 from orbcal.calibration.joint.unit import UnitModel, unique_rows
 from orbcal.calibration.joint.unit_bound import unit_bound
 from orbcal.calibration.result import per_gyro_errors
-from orbcal.guidance.segments import build_segments, reference_series
+from orbcal.guidance.segments import reference_series
 from orbcal.units import ARCSEC, DEG_PER_H, PPM
 
 __all__ = ["evaluate_unit_plan", "is_unit", "declares_latency", "uses_unit_bound", "gyro_rows",
@@ -190,19 +190,12 @@ def evaluate_unit_plan(manoeuvres, params, *, q_IB0=None, until=None, rrw=None, 
         error's Jacobian reaches an undetermined element); ``heads_not_determined`` (ids);
         ``latency_determined``; ``noise``; ``notes``.
     """
-    from orbcal.planning.evaluate import PITTELKAU_NOTE, _to_segments
+    from orbcal.planning.evaluate import PITTELKAU_NOTE, _plan_samples
 
     if estimate_latency is None:
         estimate_latency = declares_latency(params)
-    segs = _to_segments(manoeuvres)
-    q0 = params.q_IB0 if q_IB0 is None else np.asarray(q_IB0, float)
-    table = build_segments(segs, q0, until=until)
+    table, hz, t_g, t_s, omega_S = _plan_samples(manoeuvres, params, q_IB0, until, gyro_hz)
     T = table.t_end
-    hz = params.gyro_hz if gyro_hz is None else float(gyro_hz)
-    t_g = np.arange(int(np.floor(T * hz + 1e-9)) + 1) / hz
-    t_s = np.arange(int(np.floor(T * params.star_hz + 1e-9)) + 1) / params.star_hz
-    _, w_R, _ = reference_series(table, t_g)
-    omega_S = w_R @ dcm_from_quat(params.q_BS)
     stated = rrw is None  # the scenario's own bias process (a Gauss-Markov term modelled as such)
     rrw = params.equivalent_rrw if stated else float(rrw)
     head_ok, lost = predicted_head_fixes(table, t_s, params)
