@@ -127,8 +127,10 @@ def _check(sim, folder, repeats=0):
     est, sig = calibration_difference(ref.to_contract(), res.to_contract())
     print(f"{folder.name}: |Δt| {dt:.2e} s, estimates {est:.2e} σ, σ {sig:.2e} relative")
     assert est < EST_SIGMA and sig < SIGMA_REL, (est, sig)
-    for key in ("gyro_samples", "star_samples", "span_s"):
+    for key in ("gyro_samples", "star_samples"):
         assert res.data[key] == ref.data[key], key
+    # span_s may end on a star time read from the tags: equal within their 2 T_TOL (s), not bit for bit
+    assert abs(res.data["span_s"] - ref.data["span_s"]) < 2 * T_TOL
     # the CSV's invalid rows and the AEM's repeated boundary epochs are both counted as rejected
     assert ref.data["rejected_star_samples"] - sim["n_invalid"] == res.data["rejected_star_samples"] - repeats
     return est, sig
