@@ -90,8 +90,10 @@ def _calibrates_as_contract(run, imported, folder, est_tol=EST_SIGMA, sig_tol=SI
     est, sig = calibration_difference(a.to_contract(), b.to_contract())
     print(f"{imported.name}: estimates {est:.2e} σ, σ {sig:.2e} relative")
     assert est < est_tol and sig < sig_tol, (est, sig)
-    assert {k: a.data[k] for k in ("gyro_samples", "star_samples", "span_s")} == \
-        {k: b.data[k] for k in ("gyro_samples", "star_samples", "span_s")}
+    assert {k: a.data[k] for k in ("gyro_samples", "star_samples")} == \
+        {k: b.data[k] for k in ("gyro_samples", "star_samples")}
+    # span_s may end on a star time, each within US of the contract's (_check_star): 2 US (s)
+    assert abs(a.data["span_s"] - b.data["span_s"]) < 2 * US
     return est, sig
 
 
@@ -118,13 +120,16 @@ def test_contract_csv_imports_to_itself(rate_run, tmp_path):
     np.testing.assert_array_equal(gyro["t"], rate_run.t_gyro)  # seconds in, seconds out: bit for bit
     np.testing.assert_array_equal(np.column_stack([gyro["wx"], gyro["wy"], gyro["wz"]]), rate_run.gyro)
     _check_star(star, rate_run)
+    # the star stream too, bit for bit: what makes the exact 0 of the calibration below legitimate
+    np.testing.assert_array_equal(star["t"], rate_run.t_star)
+    np.testing.assert_array_equal(np.column_stack([star[f"q{i}"] for i in range(4)]), rate_run.q_IS)
     assert meta["q_BG"] == [1.0, 0.0, 0.0, 0.0] and meta["q_BS"] == [1.0, 0.0, 0.0, 0.0]
     assert meta["epoch"] == "2023-06-01T00:00:00" and meta["time_system"] == "UTC"
     assert meta["import"]["gyro"]["files"][0]["rows"] == len(rate_run.t_gyro)
     ds = read_dataset(tmp_path / "out")  # the contract reader takes what was written
     assert ds.gyro.omega_G.shape == rate_run.gyro.shape
     est, sig = _calibrates_as_contract(rate_run, tmp_path / "out", d)
-    assert est == sig == 0.0  # the same numbers in: the same numbers out
+    assert est == sig == 0.0  # the same numbers in (bit for bit, asserted above): the same numbers out
 
 
 VENDOR = """
