@@ -26,7 +26,7 @@ import numpy as np
 from orbcal.errors import DatasetError
 from orbcal.telemetry._meta import number_array, read_json_object, shown
 from orbcal.telemetry._streams import QUAT_COLUMNS, RATE_COLUMNS, check_increasing
-from orbcal.telemetry._tables import TableSpec, find_table, read_table
+from orbcal.telemetry._tables import TableSpec, find_table, read_table, table_format
 from orbcal.telemetry.dataset import Truth
 
 __all__ = ["TRUTH_SPEC", "TRUTH_TABLE_COLUMNS", "read_truth", "LazyTruth"]
@@ -118,8 +118,6 @@ class _TruthFile:
 
     def load(self) -> dict:
         if self.fields is None:
-            from orbcal.telemetry._tables import table_format
-
             self.fields = _table_fields(read_table(self.path, table_format(self.suffix), TRUTH_SPEC))
         return self.fields
 
