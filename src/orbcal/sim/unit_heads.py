@@ -11,6 +11,7 @@ import numpy as np
 from orbcal.attitude.quaternion import sign_continuous
 from orbcal.calibration.gyro_unit import per_gyro_errors
 from orbcal.calibration.heads import relative_alignment_error
+from orbcal.telemetry._streams import array_table, gyro_stream, numbered_columns
 from orbcal.telemetry.dataset import Dataset, GyroStream, SensorSpec, StarHead, StarStream, Truth
 
 __all__ = ["unit_truth_values", "add_heads_truth", "unit_meta", "star_rows", "to_dataset"]
@@ -86,21 +87,15 @@ def star_rows(result):
 
 
 def _gyro_stream(result) -> tuple[GyroStream, int]:
-    """The gyro stream as the reader builds it: a failed channel 0.0 and masked, a row with
-    no usable channel dropped."""
+    """The gyro stream by the reader's own rules (:func:`orbcal.telemetry._streams.gyro_stream`
+    on the ``w1 … wN`` / ``dth1 … dthN`` columns): a failed channel 0.0 and masked, a row with
+    no usable channel dropped; and the number of rows dropped."""
     p = result.params
-    x, t = result.gyro, result.t_gyro
-    ok = np.isfinite(x)
-    keep = ok.any(axis=1)
-    x = np.where(ok, x, 0.0)[keep]
-    ok = ok[keep]
-    channel_ok = None if ok.all() else ok
-    restart = None
-    if not keep.all() and p.increments:
-        rows = np.flatnonzero(keep)
-        restart = np.concatenate([[False], np.diff(rows) > 1])
-    kw = {"dtheta_G": x, "restart": restart} if p.increments else {"omega_G": x}
-    return GyroStream(t=t[keep], channel_ok=channel_ok, **kw), int((~keep).sum())
+    x = result.gyro
+    cols = numbered_columns("dth" if p.increments else "w", x.shape[1])
+    tab = array_table("gyro", {"t": result.t_gyro, **{c: x[:, i] for i, c in enumerate(cols)}})
+    gyro, dropped, _ = gyro_stream(tab)
+    return gyro, dropped
 
 
 def _truth(result, tv: dict) -> Truth:
