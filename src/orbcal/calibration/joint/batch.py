@@ -80,17 +80,11 @@ class Screen:
 
 
 @dataclass(frozen=True)
-class PassResult:
-    """One pass of the linearised filter (``_batch_kernels.filter_pass``'s outputs).
-
-    Per star sample (Ns): ``q_pred``, ``q_post`` (4, the attitude before and after the
-    update), ``resets`` (3, rad), ``nu`` (3, rad), ``S`` (3, rad², diag of the innovation
-    covariance), ``nis``, ``status``. ``n_reinit``: attitude restarts. ``b_G`` (3,), ``Minv``
-    (3, 3): the gyro correction ``M⁻¹(ω* − b)`` it integrated with. With the covariance:
-    ``dp`` (12, the Gauss-Newton step of ``[b, vec M]``), ``cov`` (12, 12), the final state
-    ``x`` and covariance ``P`` (n, n×n) and the ``span`` (s) of the processed samples; None
-    otherwise.
-    """
+class PassOutputs:
+    """What every filter pass (the triad's and the unit's) gives per star sample (Ns):
+    ``q_pred``, ``q_post`` (4, the attitude before and after the update), ``resets`` (3, rad),
+    ``nu`` (3, rad), ``S`` (3, rad², diag of the innovation covariance), ``nis``, ``status``;
+    ``n_reinit``: attitude restarts."""
 
     q_pred: np.ndarray
     q_post: np.ndarray
@@ -100,6 +94,34 @@ class PassResult:
     nis: np.ndarray
     status: np.ndarray
     n_reinit: int
+
+
+def pass_arrays(Ns, n):
+    """The kernels' empty out-params of one pass: ``q_pred``, ``q_post`` (Ns, 4), ``resets``,
+    ``nu``, ``S`` (Ns, 3), ``nis`` (Ns,), ``status`` (Ns,) int8, the state ``x`` (n,) and ``P``
+    (n, n)."""
+    return (np.empty((Ns, 4)), np.empty((Ns, 4)), np.empty((Ns, 3)), np.empty((Ns, 3)), np.empty((Ns, 3)),
+            np.empty(Ns), np.empty(Ns, np.int8), np.empty(n), np.empty((n, n)))
+
+
+def accepted_span(t_s, status):
+    """The span (s) between the first and last accepted star sample; fewer than 10 accepted is
+    a :class:`DatasetError`."""
+    idx = np.flatnonzero(status >= ACCEPTED)
+    if idx.size < 10:
+        raise DatasetError("batch calibration: fewer than 10 star samples inside the gyro coverage")
+    return float(t_s[idx[-1]] - t_s[idx[0]])
+
+
+@dataclass(frozen=True)
+class PassResult(PassOutputs):
+    """One pass of the linearised filter (``_batch_kernels.filter_pass``'s outputs): the
+    :class:`PassOutputs` and ``b_G`` (3,), ``Minv`` (3, 3): the gyro correction ``M⁻¹(ω* − b)``
+    it integrated with. With the covariance: ``dp`` (12, the Gauss-Newton step of
+    ``[b, vec M]``), ``cov`` (12, 12), the final state ``x`` and covariance ``P`` (n, n×n) and
+    the ``span`` (s) of the processed samples; None otherwise.
+    """
+
     b_G: np.ndarray
     Minv: np.ndarray
     dp: np.ndarray | None = None
@@ -199,11 +221,7 @@ class BatchCalibrator:
         if n == 21:  # the Gauss-Markov term starts stationary
             P0[18:21, 18:21] = np.eye(3) * noise.gm_sigma**2
         Ns = t_s.size
-        q_pred, q_post = np.empty((Ns, 4)), np.empty((Ns, 4))
-        resets, nu, S = np.empty((Ns, 3)), np.empty((Ns, 3)), np.empty((Ns, 3))
-        nis, status = np.empty(Ns), np.empty(Ns, np.int8)
-        x = np.empty(n)
-        P = np.empty((n, n))
+        q_pred, q_post, resets, nu, S, nis, status, x, P = pass_arrays(Ns, n)
         use, j0 = (np.ones(Ns, np.int8), 0) if screen is None else screen
         if gate is None:
             gate = np.inf if self.gate_nis is None else float(self.gate_nis)
@@ -213,13 +231,10 @@ class BatchCalibrator:
                                        True, cov, x0, P0, n, q_pred, q_post, resets, nu, S, nis, status, x, P)
         del w_j
         self._tell()
-        idx = np.flatnonzero(status >= ACCEPTED)
-        if idx.size < 10:
-            raise DatasetError("batch calibration: fewer than 10 star samples inside the gyro coverage")
+        span = accepted_span(t_s, status)
         res = PassResult(q_pred, q_post, resets, nu, S, nis, status, int(n_reinit), b, Minv)
         if not cov:
             return res
-        span = float(t_s[idx[-1]] - t_s[idx[0]])
         J = np.zeros((12, n))  # [b or mean b, vec M] from the state
         if n >= 18:
             J[0:3, 15:18] = np.eye(3) / span

@@ -29,10 +29,10 @@ import numpy as np
 
 from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul, quat_exp, quat_log, sign_continuous
 from orbcal.calibration.joint import _unit_kernels as _k
+from orbcal.calibration.joint.batch import Linearisation, PassOutputs, _jacobian_rates, accepted_span, pass_arrays
 from orbcal.calibration.joint.noise import remaining_rrw
 from orbcal.calibration.joint.parameters import PRIOR_SIGMA_B, PRIOR_SIGMA_M
 from orbcal.calibration.joint.parity import parity_information
-from orbcal.calibration.joint.status import ACCEPTED
 from orbcal.calibration.result import is_triad
 from orbcal.errors import DatasetError
 from orbcal.estimation.robust import robust_sigma
@@ -269,19 +269,12 @@ def _head_frames(um: UnitModel, alpha):
 
 
 @dataclass(frozen=True)
-class UnitPass:
-    """One pass: the kernel's per-sample outputs and, with the covariance, the step ``dp`` and
-    the covariance ``cov`` of the parameters ``[b, vec M, α, τ]``, the span (s), the final
-    state ``x`` and covariance ``P`` (the layout of :func:`_layout`)."""
+class UnitPass(PassOutputs):
+    """One pass: the kernel's per-sample outputs (:class:`~orbcal.calibration.joint.batch.PassOutputs`)
+    and, with the covariance, the step ``dp`` and the covariance ``cov`` of the parameters
+    ``[b, vec M, α, τ]``, the span (s), the final state ``x`` and covariance ``P`` (the layout
+    of :func:`_layout`)."""
 
-    q_pred: np.ndarray
-    q_post: np.ndarray
-    resets: np.ndarray
-    nu: np.ndarray
-    S: np.ndarray
-    nis: np.ndarray
-    status: np.ndarray
-    n_reinit: int
     w_mid: np.ndarray
     w_j: np.ndarray
     t_s: np.ndarray
@@ -310,8 +303,6 @@ def run_pass(um: UnitModel, b, M, alpha, tau, latency, prev, prior, gate, cov=Tr
     """One pass of the unit filter at ``(b, M, α, τ)``; ``prev`` the previous pass (its
     filtered rate gives the Jacobian rate) or None; ``screen`` ``(use (Ns,) int8, j0)``: the
     samples to skip and the one to start from (default: all, the first)."""
-    from orbcal.calibration.joint.batch import Linearisation, _jacobian_rates
-
     N = um.N
     n_par, i_tau, i_s, i_g, n = _layout(um, latency)
     Gs, GQ = _gains(um, M)
@@ -345,19 +336,13 @@ def run_pass(um: UnitModel, b, M, alpha, tau, latency, prev, prior, gate, cov=Tr
     if i_g:  # the Gauss-Markov term starts stationary
         P0[i_g:i_g + N, i_g:i_g + N] = np.diag(gm_s2)
     Ns = t_s.size
-    q_pred, q_post = np.empty((Ns, 4)), np.empty((Ns, 4))
-    resets, nu, S = np.empty((Ns, 3)), np.empty((Ns, 3)), np.empty((Ns, 3))
-    nis, status = np.empty(Ns), np.empty(Ns, np.int8)
-    x, P = np.empty(n), np.empty((n, n))
+    q_pred, q_post, resets, nu, S, nis, status, x, P = pass_arrays(Ns, n)
     use, j0 = (np.ones(Ns, np.int8), 0) if screen is None else screen
     n_re = _k.unit_pass(um.t_g, w_a, w_b, np.ascontiguousarray(w_j), um.pat, Gs, GQ, t_s, q_meas, um.head, R, C,
                         w_tau, use, int(j0), N, um.K, i_tau, i_s, i_g, um.rrw_walking**2, float(um.gm_tau), gm_s2,
                         float(gate), bool(np.isfinite(gate)), cov, x0, P0, n, q_pred, q_post, resets, nu, S, nis,
                         status, x, P)
-    idx = np.flatnonzero(status >= ACCEPTED)
-    if idx.size < 10:
-        raise DatasetError("batch calibration: fewer than 10 star samples inside the gyro coverage")
-    span = float(t_s[idx[-1]] - t_s[idx[0]])
+    span = accepted_span(t_s, status)
     J = np.zeros((n_par, n))
     J[:, 3:3 + n_par] = np.eye(n_par)
     if i_s:
