@@ -69,9 +69,28 @@ def _set_params(M, Minv, GG):
 
 
 @jit
+def _add_m_walk(P, dT, wbar, qM2, Minv):
+    """The random walk of ``vec M`` (intensity ``qM2``, 9) over ``dT`` and its coupling into
+    ``δθ ≈ −M̂⁻¹ ∫ δM ω̄`` (``wbar`` the interval's mean Jacobian rate), first order in the
+    interval's rotation: ``B[r, m] = −M̂⁻¹[r, c] ω̄_k`` for ``m = 3c + k``."""
+    for m in range(9):
+        q = qM2[m]
+        if q > 0.0:
+            c, k = m // 3, m % 3
+            P[6 + m, 6 + m] += q * dT
+            q2, q3 = q * dT * dT / 2.0, q * dT * dT * dT / 3.0 * wbar[k] * wbar[k]
+            for r in range(3):
+                v = -Minv[r, c] * wbar[k] * q2
+                P[r, 6 + m] += v
+                P[6 + m, r] += v
+                for s2 in range(3):
+                    P[r, s2] += Minv[r, c] * Minv[s2, c] * q3
+
+
+@jit
 def _predict(P, Att, Atp, Aq, dT, wbar, rrw2, qM2, Minv, GG, W, U):
     """``P ← Φ P Φᵀ + Q``, ``Φ = [[Att, Atp], [0, I]]``; the random walks of ``b`` (σ_u²) and
-    of ``vec M`` (``qM2``, 9) with their coupling into ``δθ`` to first order in the
+    of ``vec M`` (:func:`_add_m_walk`) with their coupling into ``δθ`` to first order in the
     interval's rotation (``wbar`` its mean Jacobian rate). Only the θ rows/columns change."""
     for r in range(3):  # T = Φ_θ P (3x15, in W's first rows): P'_θp = T_p, P'_pp = P_pp
         for c in range(15):
@@ -99,18 +118,7 @@ def _predict(P, Att, Atp, Aq, dT, wbar, rrw2, qM2, Minv, GG, W, U):
                 P[r, 3 + c] -= Minv[r, c] * q2
                 P[3 + c, r] -= Minv[r, c] * q2
                 P[r, c] += GG[r, c] * q3
-    for m in range(9):  # δθ ≈ −M̂⁻¹ ∫ δM ω̄: B[r, m] = −M̂⁻¹[r, c] ω̄_k for m = 3c + k
-        q = qM2[m]
-        if q > 0.0:
-            c, k = m // 3, m % 3
-            P[6 + m, 6 + m] += q * dT
-            q2, q3 = q * dT * dT / 2.0, q * dT * dT * dT / 3.0 * wbar[k] * wbar[k]
-            for r in range(3):
-                v = -Minv[r, c] * wbar[k] * q2
-                P[r, 6 + m] += v
-                P[6 + m, r] += v
-                for s2 in range(3):
-                    P[r, s2] += Minv[r, c] * Minv[s2, c] * q3
+    _add_m_walk(P, dT, wbar, qM2, Minv)
 
 
 @jit
@@ -118,18 +126,7 @@ def _predict_gm(P, Att, Atp, Aq, dT, wbar, rrw2, qM2, Minv, gm_tau, gm_sigma2, x
     """The 21-state prediction (a Gauss-Markov bias, ``steps.predict_gm`` on ``x = 0``) and
     the random walk of ``vec M`` as in :func:`_predict`."""
     predict_gm(P, xz, Att, Atp, Aq, dT, rrw2, gm_tau, gm_sigma2, Minv, W21, co)
-    for m in range(9):
-        q = qM2[m]
-        if q > 0.0:
-            c, k = m // 3, m % 3
-            P[6 + m, 6 + m] += q * dT
-            q2, q3 = q * dT * dT / 2.0, q * dT * dT * dT / 3.0 * wbar[k] * wbar[k]
-            for r in range(3):
-                v = -Minv[r, c] * wbar[k] * q2
-                P[r, 6 + m] += v
-                P[6 + m, r] += v
-                for s2 in range(3):
-                    P[r, s2] += Minv[r, c] * Minv[s2, c] * q3
+    _add_m_walk(P, dT, wbar, qM2, Minv)
 
 
 @jit
