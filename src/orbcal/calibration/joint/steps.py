@@ -130,25 +130,8 @@ def predict(P, x, n, Att, Atp, Aq, dT, rrw2, Minv, W):
         for r in range(3):
             for c in range(3):
                 P[15 + r, 15 + c] = 0.5 * (W[6 + r, c] + W[6 + c, r])
-    if n == 18 and rrw2 > 0.0:
-        q1 = rrw2 * dT
-        q2 = rrw2 * dT * dT / 2.0
-        q3 = rrw2 * dT * dT * dT / 3.0
-        for r in range(3):
-            P[3 + r, 3 + r] += q1
-            P[15 + r, 15 + r] += q3
-            P[15 + r, 3 + r] += q2
-            P[3 + r, 15 + r] += q2
-            for c in range(3):
-                # θ = −M⁻¹ ∫ b: Q_θb = −M⁻¹ q2, Q_θs = −M⁻¹ q3, Q_θθ += M⁻¹M⁻ᵀ q3
-                P[r, 3 + c] -= Minv[r, c] * q2
-                P[3 + c, r] -= Minv[r, c] * q2
-                P[r, 15 + c] -= Minv[r, c] * q3
-                P[15 + c, r] -= Minv[r, c] * q3
-                gg = 0.0
-                for k in range(3):
-                    gg += Minv[r, k] * Minv[c, k]
-                P[r, c] += gg * q3
+    if n == 18 and rrw2 > 0.0:  # θ = −M⁻¹ ∫ b: Q_θb = −M⁻¹ q2, Q_θs = −M⁻¹ q3, Q_θθ += M⁻¹M⁻ᵀ q3
+        _add_integrated_noise(P, 3, rrw2 * dT, rrw2 * dT * dT / 2.0, rrw2 * dT * dT * dT / 3.0, Minv)
 
 
 @jit
