@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from orbcal.attitude.quaternion import dcm_from_quat
-from orbcal.errors import OrbcalInputError, ScenarioError
+from orbcal.errors import OrbcalInputError
 from orbcal.planning.evaluate import evaluate_plan
 from orbcal.planning.optimise import Requirement, SearchGrid, optimise_plan
 from orbcal.planning.unit import evaluate_unit_plan, is_unit
@@ -17,10 +17,7 @@ from orbcal.units import ARCSEC, DEG_PER_H, PPM
 
 @pytest.fixture(scope="module")
 def redundant():
-    try:
-        sc = load_scenario("redundant")
-    except ScenarioError:
-        pytest.skip("the redundant built-in scenario is not in this tree")
+    sc = load_scenario("redundant")  # a built-in: an error in it fails the tests, never skips them
     return sc, build_params(sc)
 
 
