@@ -44,7 +44,7 @@ __all__ = ["unit_pass", "corrected_rates"]
 
 
 @jit
-def unit_pass(t_g, w_a, w_b, w_j, pat, Gs, GQs, t_s, q_meas, head, Rh, Ch, w_tau, use, j0, N, n_heads, i_tau,
+def unit_pass(t_g, w_a, w_b, w_j, pat, Gs, GQs, t_s, q_meas, head, Rh, Ch, w_tau, use, j0, N, i_tau,
               i_s, i_g, rrw2, gm_tau, gm_s2, gate, do_gate, cov, x0, P0, n, q_pred, q_post, resets, nu_out, S_out,
               nis_out, status, x, P):
     """One forward pass of the linearised filter (the module docstring).
@@ -59,7 +59,7 @@ def unit_pass(t_g, w_a, w_b, w_j, pat, Gs, GQs, t_s, q_meas, head, Rh, Ch, w_tau
         measured attitude converted to S; head : (Ns,) int head index (0 the reference);
         Rh, Ch : (K, 3, 3) each head's noise in S and ``C_SS_k``; w_tau : (Ns, 3) ``ω̂_S`` at
         the star instants (for the latency column).
-    use, j0 : as ``_batch_kernels.filter_pass``. N : channels; n_heads : K; i_tau : the
+    use, j0 : as ``_batch_kernels.filter_pass``. N : channels; i_tau : the
         latency state's index or −1; i_s : the first ``δs`` index or 0 (a constant bias);
         i_g : the first ``δg`` index or 0 (no Gauss-Markov term); rrw2 : (N,) σ_u² per
         channel; gm_tau (s), gm_s2 (N,) the Gauss-Markov correlation time and stationary

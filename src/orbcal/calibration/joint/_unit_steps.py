@@ -59,11 +59,11 @@ def _phi_rows(v, out, Att, Atp, N, ns, ng, i_s, i_g, dT, co):
         t1 += Atp[1, i] * w
         t2 += Atp[2, i] * w
     out[0], out[1], out[2] = t0, t1, t2
-    _phi_rows_sg(v, out, N, ns, ng, i_s, i_g, dT, co)
+    _phi_rows_sg(v, out, ns, ng, i_s, i_g, dT, co)
 
 
 @jit
-def _phi_rows_sg(v, out, N, ns, ng, i_s, i_g, dT, co):
+def _phi_rows_sg(v, out, ns, ng, i_s, i_g, dT, co):
     """The δs and δg rows of ``Φ`` applied to ``v`` into ``out[3:]``."""
     for i in range(ns):
         acc = v[i_s + i] + dT * v[3 + i]
@@ -141,7 +141,7 @@ def predict(P, x, n, N, i_s, i_g, Att, Atp, Aq, dT, rrw2, gm_tau, gm_s2, G, W, V
     for a in range(3, nr):
         for r in range(3):
             V[a, r] = V[r, a]
-        _phi_rows_sg(W[a], V[a], N, ns, ng, i_s, i_g, dT, co)
+        _phi_rows_sg(W[a], V[a], ns, ng, i_s, i_g, dT, co)
     for a in range(nr):
         ra = rows[a]
         for c in range(n):

@@ -82,7 +82,7 @@ class ParityResidual:
         return np.sqrt(np.mean((self.p[ok] / self.sigma) ** 2, axis=0))
 
 
-def _channel_sigma(y, ok, dt=None):
+def _channel_sigma(y, ok):
     """A robust rate-noise estimate per channel from second differences (``var(Δ²ω) = 6σ²`` of
     white noise; the motion is smooth at these lags), rad/s."""
     from orbcal.estimation.robust import robust_sigma
@@ -154,7 +154,7 @@ class GyroFault:
     statistic: float
     size: float
 
-    def describe(self, t0=0.0) -> str:
+    def describe(self) -> str:
         who = (f"gyro {self.channel + 1}" if self.channel >= 0 else
                "one of gyros " + ", ".join(str(c + 1) for c in self.candidates) + " (four gyros: not isolable)")
         if self.kind == "stopped":
@@ -224,7 +224,7 @@ def detect_faults(t, omega, M, b=None, ok=None, channel_sigma=None, *, window_s=
     b = np.zeros(N) if b is None else np.asarray(b, float)
     okb = np.isfinite(y) if ok is None else (np.asarray(ok, bool) & np.isfinite(y))
     if channel_sigma is None:
-        channel_sigma = _channel_sigma(y - b, okb, None)
+        channel_sigma = _channel_sigma(y - b, okb)
     cs = np.broadcast_to(np.asarray(channel_sigma, float), (N,)).copy()
     dt = float(np.median(np.diff(t)))
     w = max(1, int(round(window_s / dt)))

@@ -128,7 +128,7 @@ class UnitModel:
         return len(self.head_ids)
 
 
-def _per_channel(v, N, name, source):
+def _per_channel(v, N, name):
     if v is None:
         return None
     a = np.broadcast_to(np.asarray(v, float), (N,)).copy()
@@ -153,7 +153,7 @@ def unit_model(ds) -> UnitModel:
     t_g = np.ascontiguousarray(t_g, float)
     data = np.ascontiguousarray(np.where(ok, data, 0.0), float)
     source = {}
-    arw = _per_channel(ds.spec.gyro_arw, N, "gyro_arw", source)
+    arw = _per_channel(ds.spec.gyro_arw, N, "gyro_arw")
     dt = float(np.median(np.diff(t_g)))
     if arw is None:
         arw = np.empty(N)
@@ -165,7 +165,7 @@ def unit_model(ds) -> UnitModel:
         source["gyro_arw"] = "estimated"
     else:
         source["gyro_arw"] = "spec"
-    rrw = _per_channel(ds.spec.gyro_rrw, N, "gyro_rrw", source)
+    rrw = _per_channel(ds.spec.gyro_rrw, N, "gyro_rrw")
     source["gyro_rrw"] = "spec" if rrw is not None else "assumed 0"
     rrw = np.zeros(N) if rrw is None else rrw
     gm_sigma, gm_tau = _gauss_markov(getattr(ds, "meta", None), N)
@@ -205,7 +205,7 @@ def _gauss_markov(meta, N):
     s, tau = meta.get("gyro_bias_instability"), meta.get("gyro_bias_instability_tau_s")
     if s is None or tau is None:
         return None, 0.0
-    s = _per_channel(s, N, "gyro_bias_instability", None)
+    s = _per_channel(s, N, "gyro_bias_instability")
     tau = float(tau)
     if not np.isfinite(tau) or tau < 0:
         raise DatasetError(f"meta.json: gyro_bias_instability_tau_s must be finite and >= 0, got {tau}")
@@ -339,7 +339,7 @@ def run_pass(um: UnitModel, b, M, alpha, tau, latency, prev, prior, gate, cov=Tr
     q_pred, q_post, resets, nu, S, nis, status, x, P = pass_arrays(Ns, n)
     use, j0 = (np.ones(Ns, np.int8), 0) if screen is None else screen
     n_re = _k.unit_pass(um.t_g, w_a, w_b, np.ascontiguousarray(w_j), um.pat, Gs, GQ, t_s, q_meas, um.head, R, C,
-                        w_tau, use, int(j0), N, um.K, i_tau, i_s, i_g, um.rrw_walking**2, float(um.gm_tau), gm_s2,
+                        w_tau, use, int(j0), N, i_tau, i_s, i_g, um.rrw_walking**2, float(um.gm_tau), gm_s2,
                         float(gate), bool(np.isfinite(gate)), cov, x0, P0, n, q_pred, q_post, resets, nu, S, nis,
                         status, x, P)
     span = accepted_span(t_s, status)

@@ -66,7 +66,7 @@ def fit_unit(ds, *, estimate_latency=False, prior_sigma_b=PRIOR_SIGMA_B, prior_s
             jumps.append(f)
         b, M, alpha, tau, res, converged = _gauss_newton(um, b, M, alpha, tau, estimate_latency, prior, gate, log,
                                                          max_iterations, tol_sigma, screen)
-    out = _result(ds, um, b, M, alpha, tau, res, prior, log, converged, estimate_latency, method, gate_nis,
+    out = _result(um, b, M, alpha, tau, res, prior, log, converged, estimate_latency, method, gate_nis,
                   max_iterations, screen.lost)
     if jumps:  # the masked channels' detections (the masked data show them as stopped instead)
         masked = {ch for ch, _ in left_out}
@@ -267,7 +267,7 @@ def _gauss_newton(um, b, M, alpha, tau, estimate_latency, prior, gate, log, max_
     return b, M, alpha, tau, res, converged
 
 
-def _result(ds, um, b, M, alpha, tau, res: UnitPass, prior, log, converged, latency, method, gate_nis, max_it,
+def _result(um, b, M, alpha, tau, res: UnitPass, prior, log, converged, latency, method, gate_nis, max_it,
             lost=0):
     from orbcal.calibration.joint import messages as _w
 
