@@ -334,13 +334,10 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
                         bg[k] = b[k] + gs[k]
                         gs[3 + k] += h * b[k] + ce * gs[k]
                         gs[k] *= e
-                    correct_into(Minv, v[2], bg, v[4])
-                    correct_into(Minv, v[3], bg, v[5])
-                    jacobian_rate(Minv, bg, avg_w[i], avg_d[i], thr2, k2, rel2, pq, v[6], v[7])
-                else:
-                    correct_into(Minv, v[2], b, v[4])
-                    correct_into(Minv, v[3], b, v[5])
-                    jacobian_rate(Minv, b, avg_w[i], avg_d[i], thr2, k2, rel2, pq, v[6], v[7])
+                bb = bg if gm else b
+                correct_into(Minv, v[2], bb, v[4])
+                correct_into(Minv, v[3], bb, v[5])
+                jacobian_rate(Minv, bb, avg_w[i], avg_d[i], thr2, k2, rel2, pq, v[6], v[7])
                 substep(v[4], v[5], v[6], h, Minv, 3, arw2 * h, GG, Att, Atp, Aq, v[0], C, A, T3, T12)
                 qpropagate_inplace(q, v[0])
                 dT += h
