@@ -37,10 +37,10 @@ class NotApplicable(OrbcalInputError):
     the headline when compared."""
 
 
-def _plain(ds, settings):
+def _plain(ds, estimate_latency=False):
     from orbcal.calibration.joint.unit import is_plain_triad
 
-    return is_plain_triad(ds, bool(settings.get("estimate_latency", False)))
+    return is_plain_triad(ds, bool(estimate_latency))
 
 
 def _batch(ds: Dataset, **settings) -> CalibrationResult:
@@ -54,7 +54,7 @@ def _paper(ds: Dataset, **settings) -> CalibrationResult:
 
     latency = settings.pop("estimate_latency", False)
     notes = ["paper: the latency is not estimated (the batch estimates it)"] if latency else []
-    if not _plain(ds, {}):
+    if not _plain(ds):
         from orbcal.calibration.paper.combined import least_squares_triad
 
         ds, note = least_squares_triad(ds)
@@ -69,7 +69,7 @@ def _ekf(ds: Dataset, **settings) -> CalibrationResult:
     the unit's (:mod:`~orbcal.calibration.joint.unit_ekf`) for N gyros, missing channels, several
     heads or with ``estimate_latency``."""
     latency = bool(settings.pop("estimate_latency", False))
-    if _plain(ds, {"estimate_latency": latency}):
+    if _plain(ds, latency):
         from orbcal.calibration.joint.ekf import calibrate_ekf
 
         return as_result("ekf", calibrate_ekf(ds, **settings))
@@ -175,7 +175,7 @@ def crlb_block(ds: Dataset, headline: CalibrationResult) -> dict | None:
 
     extra = {}
     try:
-        if headline.triad and _plain(ds, {}):
+        if headline.triad and _plain(ds):
             sb, sM, _ = crlb_for_dataset(ds, headline)
         else:
             from orbcal.calibration.joint.unit_bound import unit_bound_for_result
