@@ -317,12 +317,14 @@ def run_pass(um: UnitModel, b, M, alpha, tau, latency, prev, prior, gate, cov=Tr
     q_SS, C, R = _head_frames(um, alpha)
     q_meas = qmul(um.q_meas, qconj(q_SS[um.head]))
     q_meas = np.ascontiguousarray(sign_continuous(q_meas))
-    t_mid = 0.5 * (um.t_g[1:] + um.t_g[:-1])
     # the latency column's rate: the gyro's own (averaged), not the filtered rate, whose star-noise
-    # corrections at the very samples would correlate with their innovations (errors in variables)
-    w_t = w_j if given_wj or prev is None else _jacobian_rates(um.t_g, w_mid, t_s, None)  # the same without prev
-    w_tau = np.zeros((t_s.size, 3)) if not cov else np.ascontiguousarray(
-        np.column_stack([np.interp(t_s, t_mid, w_t[:, k]) for k in range(3)]))
+    # corrections at the very samples would correlate with their innovations (errors in variables);
+    # the kernel reads it only for that column (i_tau >= 0)
+    w_tau = np.zeros((t_s.size, 3))
+    if cov and latency:
+        t_mid = 0.5 * (um.t_g[1:] + um.t_g[:-1])
+        w_t = w_j if given_wj or prev is None else _jacobian_rates(um.t_g, w_mid, t_s, None)  # the same without prev
+        w_tau = np.ascontiguousarray(np.column_stack([np.interp(t_s, t_mid, w_t[:, k]) for k in range(3)]))
     x0 = np.zeros(n)
     x0[3:3 + N] = -b
     x0[3 + N:3 + 4 * N] = (um.H - M).ravel()
