@@ -8,15 +8,11 @@ import orbcal
 from orbcal.attitude.quaternion import dcm_from_quat
 from orbcal.calibration.joint.batch import calibrate_batch
 from orbcal.calibration.joint.unit_bound import unit_bound
-from orbcal.errors import ScenarioError
 
 
 @pytest.fixture(scope="module")
 def run():
-    try:
-        sc = orbcal.load_scenario("redundant")
-    except ScenarioError:
-        pytest.skip("the redundant built-in scenario is not in this tree")
+    sc = orbcal.load_scenario("redundant")  # a built-in: an error in it fails the tests, never skips them
     ds = orbcal.simulate(sc, seed=1)
     return ds, calibrate_batch(ds, estimate_latency=True)
 
