@@ -162,6 +162,20 @@ def _star_against_gyro(res: PassResult, q_meas, idx, chunk=1 << 16):
     return r
 
 
+def screen_suspects(e, star_sigma, n, k):
+    """The pre-screen's test on ``n`` consecutive star samples: ``e`` (n−2, 3, rad) the
+    differenced star-against-gyro rotations; ``(sus (n,) bool, s (3,) rad)``, the samples of a
+    difference beyond ``k`` robust σ ``s`` (at least a tenth of ``star_sigma``), ``e[u]``
+    involving samples ``u, u+1, u+2``. The triad's and the unit's (``unit_batch._screen``)."""
+    s = np.maximum(robust_sigma(e), 0.1 * star_sigma)
+    bad = np.any(np.abs(e) > k * s, axis=1)
+    sus = np.zeros(n, bool)
+    sus[:-2] |= bad
+    sus[1:-1] |= bad
+    sus[2:] |= bad
+    return sus, s
+
+
 class BatchCalibrator:
     """Joint maximum-likelihood calibration of ``b`` and ``M`` (see the module docstring).
 
@@ -252,12 +266,7 @@ class BatchCalibrator:
         idx = np.flatnonzero(res.status >= ACCEPTED)
         r = _star_against_gyro(res, q_meas, idx)
         e = r[1:] - r[:-1]  # the slow drift of wrong parameters cancels; an outlier shows
-        s = np.maximum(robust_sigma(e), 0.1 * noise.star_sigma)
-        bad = np.any(np.abs(e) > k * s, axis=1)  # e[u] involves samples u, u+1, u+2 of idx
-        sus = np.zeros(idx.size, bool)
-        sus[:-2] |= bad
-        sus[1:-1] |= bad
-        sus[2:] |= bad
+        sus, s = screen_suspects(e, noise.star_sigma, idx.size, k)
         use = np.ones(t_s.size, np.int8)
         use[idx[sus]] = 0
         good = idx[~sus]

@@ -20,6 +20,7 @@ import numpy as np
 
 from orbcal.attitude.quaternion import qconj, qmul, quat_log, sign_continuous
 from orbcal.calibration.joint import noise as _n
+from orbcal.calibration.joint.batch import screen_suspects
 from orbcal.calibration.joint.parameters import PRIOR_LIMITED, PRIOR_SIGMA_B, PRIOR_SIGMA_M, undetermined
 from orbcal.calibration.joint.status import ACCEPTED, INIT, REJECTED
 from orbcal.calibration.joint.unit import (
@@ -35,7 +36,6 @@ from orbcal.calibration.joint.unit import (
     unit_prior,
 )
 from orbcal.calibration.result import CalibrationResult
-from orbcal.estimation.robust import robust_sigma
 
 __all__ = ["fit_unit"]
 
@@ -117,13 +117,7 @@ def _screen(um, b, M, alpha, tau, latency, prior, k=10.0) -> Screen:
             continue
         D = qmul(qconj(Pi[m[:-1]]), Pi[m[1:]])
         r = quat_log(qmul(qconj(D), qmul(qconj(qm[idx[m[:-1]]]), qm[idx[m[1:]]])))
-        e = r[1:] - r[:-1]
-        s_head[h] = np.maximum(robust_sigma(e), 0.1 * um.star_sigma[h])
-        bad = np.any(np.abs(e) > k * s_head[h], axis=1)  # e[u] involves samples u, u+1, u+2 of the head
-        sus = np.zeros(m.size, bool)
-        sus[:-2] |= bad
-        sus[1:-1] |= bad
-        sus[2:] |= bad
+        sus, s_head[h] = screen_suspects(r[1:] - r[:-1], um.star_sigma[h], m.size, k)
         use[idx[m[sus]]] = 0
         if (~sus).any():
             first.append(int(idx[m[~sus][0]]))
