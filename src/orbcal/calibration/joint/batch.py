@@ -97,16 +97,14 @@ class PassOutputs:
 
 
 def pass_arrays(Ns, n):
-    """The kernels' empty out-params of one pass: ``q_pred``, ``q_post`` (Ns, 4), ``resets``,
-    ``nu``, ``S`` (Ns, 3), ``nis`` (Ns,), ``status`` (Ns,) int8, the state ``x`` (n,) and ``P``
-    (n, n)."""
+    """The kernels' empty out-params of one pass: ``q_pred``, ``q_post`` (Ns, 4), ``resets``, ``nu``,
+    ``S`` (Ns, 3), ``nis`` (Ns,), ``status`` (Ns,) int8, the state ``x`` (n,) and ``P`` (n, n)."""
     return (np.empty((Ns, 4)), np.empty((Ns, 4)), np.empty((Ns, 3)), np.empty((Ns, 3)), np.empty((Ns, 3)),
             np.empty(Ns), np.empty(Ns, np.int8), np.empty(n), np.empty((n, n)))
 
 
 def accepted_span(t_s, status):
-    """The span (s) between the first and last accepted star sample; fewer than 10 accepted is
-    a :class:`DatasetError`."""
+    """The span (s) of the accepted star samples; fewer than 10 accepted is a :class:`DatasetError`."""
     idx = np.flatnonzero(status >= ACCEPTED)
     if idx.size < 10:
         raise DatasetError("batch calibration: fewer than 10 star samples inside the gyro coverage")
@@ -119,8 +117,7 @@ class PassResult(PassOutputs):
     :class:`PassOutputs` and ``b_G`` (3,), ``Minv`` (3, 3): the gyro correction ``M⁻¹(ω* − b)``
     it integrated with. With the covariance: ``dp`` (12, the Gauss-Newton step of
     ``[b, vec M]``), ``cov`` (12, 12), the final state ``x`` and covariance ``P`` (n, n×n) and
-    the ``span`` (s) of the processed samples; None otherwise.
-    """
+    the ``span`` (s) of the processed samples; None otherwise."""
 
     b_G: np.ndarray
     Minv: np.ndarray
