@@ -7,9 +7,10 @@
 
 ``--redundant``: the same hours of the built-in ``redundant`` scenario (a four-gyro pyramid,
 two heads 90° apart, 50 ms latency, a gyro failing half-way) when the simulator has it, else
-a kinematic dataset of that unit on the same sequence; timed against the triad dataset of the
-same length (the requirement, issue 9: at most 1.5x the triad's time), with
-``estimate_latency=True``.
+a kinematic dataset of that unit on the same sequence, with ``estimate_latency=True``; timed
+against two triads of the same length (the requirement, issue 9: at most 1.5x the triad's
+time): the ``paper`` scenario (the satellite, sequence and noise models ``redundant`` is made
+from, 21 states) and the kinematic triad of the calibration sequence (15 states).
 
 ``--monte-carlo``: N seeds (default 50) of the 1.5-hour paper-like sequence: the normalised
 estimation error squared of the 12 parameters against its 95 % chi-square interval, the
@@ -146,27 +147,55 @@ def _timed(ds, **kw):
     return time.perf_counter() - t0, time.process_time() - c0, res
 
 
+def paper_dataset(hours, seed=0):
+    """The built-in ``paper`` scenario for ``hours``: the satellite, sequence and noise models
+    (Gauss-Markov bias, RRW) that ``redundant`` is built from, with a triad and one head."""
+    import orbcal
+
+    return orbcal.simulate(orbcal.load_scenario("paper"), seed=seed, duration=hours * 3600.0)
+
+
+def _states(res):
+    """The filter's state count of a batch result (the parameters, θ, and the bias-process states)."""
+    names = res.diagnostics.get("parameter_names")
+    n_par = len(names) if names else 12
+    noise = res.diagnostics.get("noise", {})
+    n_b = res.bias_G.size
+    walk = np.any(np.asarray(noise.get("gyro_rrw", 0.0)) > 0) or "gyro_bias_instability" in noise
+    return 3 + n_par + (n_b if walk else 0) + (n_b if "gyro_bias_instability" in noise else 0)
+
+
 def redundant(hours, repeats=3):
-    """The unit's batch against the triad's, alternated ``repeats`` times (the machine is shared:
-    the best of each, wall and CPU, and the load average before and after)."""
+    """The unit's batch against two triads, alternated ``repeats`` times (the machine is shared:
+    the best of each, wall and CPU, and the load average before and after): the ``paper``
+    scenario (the same satellite, sequence and noise models with a triad and one head: the like
+    for like) and the kinematic triad of the calibration sequence (15 states, as before)."""
     tri = make_dataset(hours, 0.0, True)
+    pap = paper_dataset(hours)
     red, source = redundant_dataset(hours)
     calibrate_batch(make_dataset(0.2, 0.0, True))  # compile outside the timing
+    calibrate_batch(paper_dataset(0.2))
     calibrate_batch(redundant_dataset(0.2)[0], estimate_latency=True)
     load0 = os.getloadavg()
-    t_tri, t_red = [], []
+    runs = {"triad": (tri, {}), "paper": (pap, {}), "unit": (red, {"estimate_latency": True})}
+    times = {k: [] for k in runs}
+    out = {}
     for _ in range(repeats):
-        w, c, tres = _timed(tri)
-        t_tri.append((w, c))
-        w, c, res = _timed(red, estimate_latency=True)
-        t_red.append((w, c))
-    (wt, ct), (wr, cr) = np.min(t_tri, axis=0), np.min(t_red, axis=0)
+        for k, (ds, kw) in runs.items():
+            w, c, out[k] = _timed(ds, **kw)
+            times[k].append((w, c))
+    best = {k: np.min(v, axis=0) for k, v in times.items()}
     print(f"load average {load0[0]:.2f} before, {os.getloadavg()[0]:.2f} after (2 cores); best of {repeats}")
-    print(f"{hours:g} h: triad {tri.gyro.t.size} gyro / {tri.star.t.size} star samples: {wt:.2f} s wall, "
-          f"{ct:.2f} s CPU ({tres.diagnostics['iterations']} passes)")
+    wr, cr = best["unit"]
+    res = out["unit"]
+    for k, label in (("paper", "paper scenario (triad, one head)"), ("triad", "kinematic triad")):
+        ds, (w, c) = runs[k][0], best[k]
+        print(f"{hours:g} h {label}: {ds.gyro.t.size} gyro / {ds.star.t.size} star samples, {_states(out[k])} "
+              f"states: {w:.2f} s wall, {c:.2f} s CPU ({out[k].diagnostics['iterations']} passes); "
+              f"the unit is {wr / w:.2f} x (wall), {cr / c:.2f} x (CPU) this")
     print(f"  {source}: {red.gyro.t.size} gyro rows x {red.n_gyros} channels, {red.star.t.size} star samples "
-          f"({len(red.star.heads)} heads): {wr:.2f} s wall, {cr:.2f} s CPU = {wr / wt:.2f} x (wall), "
-          f"{cr / ct:.2f} x (CPU) the triad ({res.diagnostics['iterations']} passes, "
+          f"({len(red.star.heads)} heads), {_states(res)} states: {wr:.2f} s wall, {cr:.2f} s CPU "
+          f"({res.diagnostics['iterations']} passes, "
           f"steps {np.array2string(np.array(res.diagnostics['steps_sigma']), precision=3)} σ)")
     print(f"  latency {res.star_latency_s * 1e3:.2f} ms ± {res.star_latency_s_sigma * 1e3:.3f} ms; warnings: "
           + "; ".join(res.warnings))
