@@ -26,7 +26,7 @@ from orbcal.telemetry.dataset import GyroStream, StarStream
 __all__ = [
     "GYRO_SPEC", "STAR_SPEC", "RATE_COLUMNS", "INCREMENT_COLUMNS", "QUAT_COLUMNS", "HEAD",
     "gyro_stream", "star_stream", "check_increasing", "check_overlap", "outside_gyro_record", "array_table",
-    "STAR_NORM_TOL",
+    "STAR_NORM_TOL", "GYRO_EDGE_TOL_S",
     "numbered_columns", "channel_valid_columns", "gyro_layout", "check_increasing_per_head",
 ]
 
@@ -34,6 +34,10 @@ RATE_COLUMNS = ("wx", "wy", "wz")
 INCREMENT_COLUMNS = ("dthx", "dthy", "dthz")
 QUAT_COLUMNS = ("q0", "q1", "q2", "q3")
 STAR_NORM_TOL = 1e-3
+# a star sample at most this far (s) before the first or after the last gyro sample is inside the
+# gyro record (time tags from different clocks and rounding): the estimators use it, propagating
+# over the end interval's rate (``orbcal.calibration.joint.steps``); one constant for both
+GYRO_EDGE_TOL_S = 1e-6
 UNIT_EXACT = 4 * np.finfo(float).eps  # |norm - 1| at or below: unit to rounding, kept as is
 
 
@@ -357,10 +361,11 @@ def check_overlap(t_gyro: np.ndarray, t_star: np.ndarray, gyro_name: str, star_n
 
 
 def outside_gyro_record(t_gyro: np.ndarray, t_star: np.ndarray, star_name: str) -> list[str]:
-    """A warning (or none) counting the star samples before the first or after the last gyro
-    sample: no estimator can use them (nothing propagates the attitude there)."""
-    before = int(np.searchsorted(t_star, t_gyro[0], side="left"))
-    after = int(t_star.size - np.searchsorted(t_star, t_gyro[-1], side="right"))
+    """A warning (or none) counting the star samples more than ``GYRO_EDGE_TOL_S`` before the
+    first or after the last gyro sample: no estimator can use them (nothing propagates the
+    attitude there). A sample within the tolerance is used (and not counted)."""
+    before = int(np.searchsorted(t_star, t_gyro[0] - GYRO_EDGE_TOL_S, side="left"))
+    after = int(t_star.size - np.searchsorted(t_star, t_gyro[-1] + GYRO_EDGE_TOL_S, side="right"))
     if before + after == 0:
         return []
     n = before + after

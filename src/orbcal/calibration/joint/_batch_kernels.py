@@ -83,7 +83,8 @@ def filter_pass(t_g, w_a, w_b, w_j, t_s, q_meas, use, j0, Minv, arw, rrw, gm_tau
     use : ndarray (Ns,), int8
         0 marks a sample to skip (counted as rejected), e.g. a pre-screened outlier.
     j0 : int
-        The first sample to start from (the first inside the gyro coverage at or after it).
+        The first sample to start from (the first inside the gyro coverage, to
+        ``steps.GYRO_EDGE_TOL_S``, at or after it).
     Minv : ndarray (3, 3)
         ``M⁻¹`` at the linearisation point.
     arw, rrw : float
@@ -175,11 +176,11 @@ def _pass(t_g, g_a, g_b, off_b, b_G, correct, w_j, t_s, q_meas, use, j0, Minv, a
     j_first = j
     for j in range(j_first + 1, Ns):
         ts = t_s[j]
-        if ts > t_g[Ng - 1]:
+        if _s.after_record(t_g, ts):
             break
         # propagate tc -> ts over the gyro intervals
         while tc < ts:
-            te = t_g[i + 1] if t_g[i + 1] < ts else ts
+            te = _s.step_end(t_g, i, ts)
             h = te - tc
             if h > 0.0:
                 g = t_g[i + 1] - t_g[i]

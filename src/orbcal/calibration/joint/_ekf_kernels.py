@@ -31,7 +31,7 @@ from orbcal._jit import jit
 from orbcal.attitude.kernels import qerror_into, qpropagate_inplace
 from orbcal.calibration.joint._ekf_rates import jacobian_rate, rate_variance_forms
 from orbcal.calibration.joint.status import ACCEPTED, INIT, SCREENED, UNUSED, gate_outcome
-from orbcal.calibration.joint.steps import predict_gm, substep
+from orbcal.calibration.joint.steps import after_record, before_record, predict_gm, step_end, substep
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 from orbcal.sensors.correction import correct_into
 
@@ -279,9 +279,9 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
         q_pred[j, :] = q_meas[j, :]
         q_post[j, :] = q_meas[j, :]
     j = 0
-    while j < Ns and (t_s[j] < t_g[0] or use[j] == 0):
+    while j < Ns and (before_record(t_g, t_s[j]) or use[j] == 0):
         j += 1
-    if j >= Ns or Ng < 2 or t_s[j] > t_g[Ng - 1]:
+    if j >= Ns or Ng < 2 or after_record(t_g, t_s[j]):
         return 0, 0
     Minv, GG, Att, Aq = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3))
     C, A, T3, T12 = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 12))
@@ -319,10 +319,10 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
     j_last = j
     for j in range(j_init + 1, Ns):
         ts = t_s[j]
-        if ts > t_g[Ng - 1]:
+        if after_record(t_g, ts):
             break
         while tc < ts:  # propagate tc → ts over the gyro intervals
-            te = min(t_g[i + 1], ts, tc + dt_cov)
+            te = min(step_end(t_g, i, ts), tc + dt_cov)
             h = te - tc
             if h > 0.0:
                 _raw_at(raw, increments, t_g, i, tc, v[2])

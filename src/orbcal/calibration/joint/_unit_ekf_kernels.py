@@ -36,7 +36,7 @@ from orbcal.calibration.joint._unit_ekf_steps import (
     update_star,
 )
 from orbcal.calibration.joint.status import ACCEPTED, INIT, SCREENED, UNUSED, gate_outcome
-from orbcal.calibration.joint.steps import gm_coefficients, substep
+from orbcal.calibration.joint.steps import after_record, before_record, gm_coefficients, step_end, substep
 
 __all__ = ["run_unit_filter", "QUEUE"]
 
@@ -170,9 +170,9 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
             q_pred[j, k] = q_meas[j, k]
             q_post[j, k] = q_meas[j, k]
     j = 0
-    while j < Ns and (t_s[j] < t_g[0] or use[j] == 0):
+    while j < Ns and (before_record(t_g, t_s[j]) or use[j] == 0):
         j += 1
-    if j >= Ns or Ng < 2 or t_s[j] > t_g[Ng - 1]:
+    if j >= Ns or Ng < 2 or after_record(t_g, t_s[j]):
         return 0, 0
     Gs, GQs, gver = np.zeros((NP, 3, N)), np.zeros((NP, 3, 3)), np.full(NP, -1, np.int64)
     Us, uver = np.zeros((NP, N, D)), np.full(NP, -1, np.int64)
@@ -218,11 +218,11 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
     for j in range(j_init + 1, Ns):
         d_lat = lat[0] - tau0 if i_tau >= 0 else 0.0
         ts = t_s[j] - d_lat
-        if ts > t_g[Ng - 1]:
+        if after_record(t_g, ts):
             break
         target = ts if ts > tc else tc
         while tc < target:
-            te = min(t_g[i + 1], target, tc + dt_cov)
+            te = min(step_end(t_g, i, target), tc + dt_cov)
             h = te - tc
             if h > 0.0:
                 p = pat_int[i]

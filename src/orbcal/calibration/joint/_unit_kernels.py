@@ -136,10 +136,10 @@ def unit_pass(t_g, w_a, w_b, w_j, pat, Gs, GQs, t_s, q_meas, head, Rh, Ch, w_tau
     j_first = j
     for j in range(j_first + 1, Ns):
         ts = t_s[j]
-        if ts > t_g[Ng - 1]:
+        if _s.after_record(t_g, ts):
             break
         while tc < ts:
-            te = t_g[i + 1] if t_g[i + 1] < ts else ts
+            te = _s.step_end(t_g, i, ts)
             h = te - tc
             if h > 0.0:
                 g = t_g[i + 1] - t_g[i]

@@ -4,6 +4,11 @@ One gyro step accumulated into the transition over a star interval, the structur
 covariance prediction (only the rows and columns of δθ, and δs, change), the Kalman update
 with ``H = [I 0]``, the attitude restart, and the self-consistency test of two star samples.
 Equations in ``_batch_kernels``' docstring.
+
+The gyro record's ends, for every pass kernel (the batch's, the unit's, both EKFs): a star
+sample at most ``GYRO_EDGE_TOL_S`` (1 µs, the reader's constant) before the first or after the
+last gyro sample is inside the record (:func:`before_record`, :func:`after_record`); the
+propagation to it extrapolates the end interval's rate (:func:`step_end`), over at most 1 µs.
 """
 
 
@@ -15,9 +20,33 @@ from orbcal._jit import jit
 from orbcal.attitude.kernels import coning_increment_into, dcm_exp_neg_into, qconj_into, qerror_into, qmul_into
 from orbcal.calibration.joint.status import UNUSED
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
+from orbcal.telemetry._streams import GYRO_EDGE_TOL_S
 
 __all__ = ["substep", "predict", "predict_gm", "gm_coefficients", "update", "reinit", "pair_consistent",
-           "start_pass"]
+           "start_pass", "before_record", "after_record", "step_end", "GYRO_EDGE_TOL_S"]
+
+
+@jit
+def before_record(t_g, t):
+    """Is ``t`` (s) more than ``GYRO_EDGE_TOL_S`` before the first gyro sample ``t_g[0]``?"""
+    return t < t_g[0] - GYRO_EDGE_TOL_S
+
+
+@jit
+def after_record(t_g, t):
+    """Is ``t`` (s) more than ``GYRO_EDGE_TOL_S`` after the last gyro sample?"""
+    return t > t_g[t_g.shape[0] - 1] + GYRO_EDGE_TOL_S
+
+
+@jit
+def step_end(t_g, i, t):
+    """The end of a propagation step in gyro interval ``i`` towards ``t`` (s): ``t_g[i + 1]``
+    when it comes first, else ``t``; in the last interval always ``t`` (a star sample up to
+    ``GYRO_EDGE_TOL_S`` after the record: that interval's rate extrapolated; before the
+    record the first interval's rate is extrapolated by the interpolation itself)."""
+    if i < t_g.shape[0] - 2 and t_g[i + 1] < t:
+        return t_g[i + 1]
+    return t
 
 
 @jit
@@ -338,7 +367,7 @@ def start_pass(t_g, t_s, q_meas, use, j0, x0, P0, n, x, P, q_pred, q_post, reset
     """The start of a filter pass (the batch's and the unit's): every star sample's outputs
     cleared (status UNUSED, attitudes the measured ones), the state ``x, P`` set to the prior
     ``x0, P0`` (n); returns the first usable star sample at or after ``j0`` inside the gyro
-    record, or −1 when there is none (or fewer than two gyro samples)."""
+    record (to ``GYRO_EDGE_TOL_S``), or −1 when there is none (or fewer than two gyro samples)."""
     Ng = t_g.shape[0]
     Ns = t_s.shape[0]
     for j in range(Ns):
@@ -356,8 +385,8 @@ def start_pass(t_g, t_s, q_meas, use, j0, x0, P0, n, x, P, q_pred, q_post, reset
         for c in range(n):
             P[r, c] = P0[r, c]
     j = j0
-    while j < Ns and (t_s[j] < t_g[0] or use[j] == 0):
+    while j < Ns and (before_record(t_g, t_s[j]) or use[j] == 0):
         j += 1
-    if j >= Ns or Ng < 2:
+    if j >= Ns or Ng < 2 or after_record(t_g, t_s[j]):
         return -1
     return j
