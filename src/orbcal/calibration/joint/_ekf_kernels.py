@@ -21,6 +21,9 @@ With a Gauss-Markov bias term (``meta.json`` ``gyro_bias_instability``): the gyr
 ``b + g``, ``ġ = −g/τ_c + w``, and the state gains ``δs`` (``s = ∫ (b + g) dt``, so that the
 mean bias over the span is ``s/T``) and ``δg``: ``[δθ, δb, vec δM, δs, δg]`` (21), nominal
 ``ĝ`` decaying and ``ŝ`` integrating between updates, the prediction ``steps.predict_gm``.
+
+The time loop is :func:`run_filter`; its step kernels (prediction, Joseph update, restart, history
+row) are in :mod:`~orbcal.calibration.joint._ekf_steps`.
 """
 
 import math
@@ -30,199 +33,22 @@ import numpy as np
 from orbcal._jit import jit
 from orbcal.attitude.kernels import qerror_into, qpropagate_inplace
 from orbcal.calibration.joint._ekf_rates import jacobian_rate, rate_variance_forms
+from orbcal.calibration.joint._ekf_steps import (
+    flush,
+    inv3_into,
+    raw_at,
+    record,
+    restart_attitude,
+    set_params,
+    update_joseph,
+)
 from orbcal.calibration.joint.status import ACCEPTED, INIT, SCREENED, UNUSED, gate_outcome
-from orbcal.calibration.joint.steps import after_record, before_record, predict_gm, step_end, substep
-from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
+from orbcal.calibration.joint.steps import after_record, before_record, step_end, substep
 from orbcal.sensors.correction import correct_into
 
 __all__ = ["run_filter", "inv3_into", "HIST_WIDTH"]
 
 HIST_WIDTH = 24  # b (3), vec M (9), σ_b (3), σ_M (9)
-
-
-@jit
-def inv3_into(A, out):
-    """``out = A⁻¹`` (3x3, cofactors); returns ``det A``."""
-    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
-    c10 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
-    c20 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
-    det = A[0, 0] * c00 + A[0, 1] * c10 + A[0, 2] * c20
-    out[0, 0] = c00 / det
-    out[1, 0] = c10 / det
-    out[2, 0] = c20 / det
-    out[0, 1] = (A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]) / det
-    out[1, 1] = (A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]) / det
-    out[2, 1] = (A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]) / det
-    out[0, 2] = (A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]) / det
-    out[1, 2] = (A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]) / det
-    out[2, 2] = (A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]) / det
-    return det
-
-
-@jit
-def _set_params(M, Minv, GG):
-    """``Minv = M⁻¹``, ``GG = M⁻¹M⁻ᵀ`` (the ARW covariance shape in S)."""
-    inv3_into(M, Minv)
-    for r in range(3):
-        for c in range(3):
-            GG[r, c] = Minv[r, 0] * Minv[c, 0] + Minv[r, 1] * Minv[c, 1] + Minv[r, 2] * Minv[c, 2]
-
-
-@jit
-def _add_m_walk(P, dT, wbar, qM2, Minv):
-    """The random walk of ``vec M`` (intensity ``qM2``, 9) over ``dT`` and its coupling into
-    ``δθ ≈ −M̂⁻¹ ∫ δM ω̄`` (``wbar`` the interval's mean Jacobian rate), first order in the
-    interval's rotation: ``B[r, m] = −M̂⁻¹[r, c] ω̄_k`` for ``m = 3c + k``."""
-    for m in range(9):
-        q = qM2[m]
-        if q > 0.0:
-            c, k = m // 3, m % 3
-            P[6 + m, 6 + m] += q * dT
-            q2, q3 = q * dT * dT / 2.0, q * dT * dT * dT / 3.0 * wbar[k] * wbar[k]
-            for r in range(3):
-                v = -Minv[r, c] * wbar[k] * q2
-                P[r, 6 + m] += v
-                P[6 + m, r] += v
-                for s2 in range(3):
-                    P[r, s2] += Minv[r, c] * Minv[s2, c] * q3
-
-
-@jit
-def _predict(P, Att, Atp, Aq, dT, wbar, rrw2, qM2, Minv, GG, W, U):
-    """``P ← Φ P Φᵀ + Q``, ``Φ = [[Att, Atp], [0, I]]``; the random walks of ``b`` (σ_u²) and
-    of ``vec M`` (:func:`_add_m_walk`) with their coupling into ``δθ`` to first order in the
-    interval's rotation (``wbar`` its mean Jacobian rate). Only the θ rows/columns change."""
-    for r in range(3):  # T = Φ_θ P (3x15, in W's first rows): P'_θp = T_p, P'_pp = P_pp
-        for c in range(15):
-            acc = Att[r, 0] * P[0, c] + Att[r, 1] * P[1, c] + Att[r, 2] * P[2, c]
-            for m in range(12):
-                acc += Atp[r, m] * P[3 + m, c]
-            W[r, c] = acc
-    for r in range(3):  # P'_θθ = T Φ_θᵀ (in U's first rows)
-        for c in range(3):
-            acc = W[r, 0] * Att[c, 0] + W[r, 1] * Att[c, 1] + W[r, 2] * Att[c, 2]
-            for m in range(12):
-                acc += W[r, 3 + m] * Atp[c, m]
-            U[r, c] = acc
-    for r in range(3):
-        for c in range(3, 15):
-            P[r, c] = W[r, c]
-            P[c, r] = W[r, c]
-        for c in range(3):
-            P[r, c] = 0.5 * (U[r, c] + U[c, r]) + Aq[r, c]
-    if rrw2 > 0.0:  # δθ ≈ −M̂⁻¹ ∫ δb: Q_bb = σ_u² T, Q_θb = −M̂⁻¹ σ_u² T²/2, Q_θθ += M̂⁻¹M̂⁻ᵀ σ_u² T³/3
-        q2, q3 = rrw2 * dT * dT / 2.0, rrw2 * dT * dT * dT / 3.0
-        for r in range(3):
-            P[3 + r, 3 + r] += rrw2 * dT
-            for c in range(3):
-                P[r, 3 + c] -= Minv[r, c] * q2
-                P[3 + c, r] -= Minv[r, c] * q2
-                P[r, c] += GG[r, c] * q3
-    _add_m_walk(P, dT, wbar, qM2, Minv)
-
-
-@jit
-def _predict_gm(P, Att, Atp, Aq, dT, wbar, rrw2, qM2, Minv, gm_tau, gm_sigma2, xz, W21, co):
-    """The 21-state prediction (a Gauss-Markov bias, ``steps.predict_gm`` on ``x = 0``) and
-    the random walk of ``vec M`` as in :func:`_predict`."""
-    predict_gm(P, xz, Att, Atp, Aq, dT, rrw2, gm_tau, gm_sigma2, Minv, W21, co)
-    _add_m_walk(P, dT, wbar, qM2, Minv)
-
-
-@jit
-def _update(P, nu, R, gate, K, L, Z, dx):
-    """Kalman update with ``H = [I 0 0]``, ``R = diag(R)`` (Joseph form). Returns the NIS,
-    or −NIS when ``nu`` fails the gate (nothing is changed then); ``dx`` gets ``K ν``."""
-    n = P.shape[0]
-    s00 = P[0, 0] + R[0]
-    s11 = P[1, 1] + R[1]
-    s22 = P[2, 2] + R[2]
-    s01 = P[0, 1]
-    s02 = P[0, 2]
-    s12 = P[1, 2]
-    ok, i00, i01, i02, i11, i12, i22 = sym3_inverse(s00, s11, s22, s01, s02, s12)
-    if not ok:
-        return -np.inf
-    nis = sym3_quadratic(i00, i01, i02, i11, i12, i22, nu)
-    if nis > gate:
-        return -nis
-    # L = P Hᵀ, K = L S⁻¹, dx = K ν
-    for r in range(n):
-        l0, l1, l2 = P[r, 0], P[r, 1], P[r, 2]
-        L[r, 0], L[r, 1], L[r, 2] = l0, l1, l2
-        K[r, 0] = l0 * i00 + l1 * i01 + l2 * i02
-        K[r, 1] = l0 * i01 + l1 * i11 + l2 * i12
-        K[r, 2] = l0 * i02 + l1 * i12 + l2 * i22
-        dx[r] = K[r, 0] * nu[0] + K[r, 1] * nu[1] + K[r, 2] * nu[2]
-    # Joseph: P⁺ = (I−KH) P (I−KH)ᵀ + K R Kᵀ = P − K Lᵀ − Z Kᵀ + K R Kᵀ, Z = L − K P_θθ
-    for r in range(n):
-        for k in range(3):
-            Z[r, k] = L[r, k] - (K[r, 0] * L[k, 0] + K[r, 1] * L[k, 1] + K[r, 2] * L[k, 2])
-    for r in range(n):  # L ← K R − L: then P⁺ = P + K Lᵀ − Z Kᵀ
-        for k in range(3):
-            L[r, k] = R[k] * K[r, k] - L[r, k]
-    for r in range(n):
-        k0, k1, k2, z0, z1, z2 = K[r, 0], K[r, 1], K[r, 2], Z[r, 0], Z[r, 1], Z[r, 2]
-        for c in range(r, n):
-            v = (P[r, c] + k0 * L[c, 0] + k1 * L[c, 1] + k2 * L[c, 2]
-                 - z0 * K[c, 0] - z1 * K[c, 1] - z2 * K[c, 2])
-            P[r, c] = v
-            P[c, r] = v
-    return nis
-
-
-@jit
-def _restart_attitude(P, R):
-    """The attitude forgets everything: ``P_θθ = R``, no correlation with the parameters."""
-    for r in range(P.shape[0]):
-        for c in range(3):
-            P[r, c] = 0.0
-            P[c, r] = 0.0
-    for r in range(3):
-        P[r, r] = R[r]
-
-
-@jit
-def _flush(P, Att, Atp, Aq, dT, wsum, rrw2, qM2, Minv, GG, pq, W, U, wbar, gm_tau, gm_sigma2, xz, co):
-    """Propagate the covariance over the accumulated interval and restart the accumulation."""
-    for k in range(3):
-        wbar[k] = wsum[k] / dT
-        wsum[k] = 0.0
-    if P.shape[0] == 21:
-        _predict_gm(P, Att, Atp, Aq, dT, wbar, rrw2, qM2, Minv, gm_tau, gm_sigma2, xz, W, co)
-    else:
-        _predict(P, Att, Atp, Aq, dT, wbar, rrw2, qM2, Minv, GG, W, U)
-    rate_variance_forms(P, Minv, pq)
-    for r in range(3):
-        for c in range(3):
-            Att[r, c] = 1.0 if r == c else 0.0
-            Aq[r, c] = 0.0
-        for c in range(12):
-            Atp[r, c] = 0.0
-
-
-@jit
-def _raw_at(raw, increments, t_g, i, t, out):
-    """The measured rate at ``t`` in gyro interval ``i`` (linear, or the interval's mean)."""
-    if increments:
-        for k in range(3):
-            out[k] = raw[i, k]
-    else:
-        f = (t - t_g[i]) / (t_g[i + 1] - t_g[i])
-        for k in range(3):
-            out[k] = raw[i, k] + (raw[i + 1, k] - raw[i, k]) * f
-
-
-@jit
-def _record(hist, row, b, M, P):
-    for k in range(3):
-        hist[row, k] = b[k]
-        hist[row, 12 + k] = math.sqrt(max(P[3 + k, 3 + k], 0.0))
-    for r in range(3):
-        for c in range(3):
-            m = 3 * r + c
-            hist[row, 3 + m] = M[r, c]
-            hist[row, 15 + m] = math.sqrt(max(P[6 + m, 6 + m], 0.0))
 
 
 @jit
@@ -297,8 +123,8 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
     for k in range(3):
         Att[k, k] = 1.0
     b0, M0, P0 = b.copy(), M.copy(), P.copy()
-    _set_params(M, Minv, GG)
-    _restart_attitude(P, R)
+    set_params(M, Minv, GG)
+    restart_attitude(P, R)
     rate_variance_forms(P, Minv, pq)
     status[j] = INIT
     j_init = j
@@ -314,7 +140,7 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
     t_hist0 = t_s[j]
     t_next = t_hist0 + hist_dt
     hist_t[0] = t_hist0
-    _record(hist, 0, b, M, P)
+    record(hist, 0, b, M, P)
     n_hist = 1
     j_last = j
     for j in range(j_init + 1, Ns):
@@ -325,8 +151,8 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
             te = min(step_end(t_g, i, ts), tc + dt_cov)
             h = te - tc
             if h > 0.0:
-                _raw_at(raw, increments, t_g, i, tc, v[2])
-                _raw_at(raw, increments, t_g, i, te, v[3])
+                raw_at(raw, increments, t_g, i, tc, v[2])
+                raw_at(raw, increments, t_g, i, te, v[3])
                 if gm:  # the gyro's bias is b + g; g decays over the step, s integrates it
                     e = math.exp(-h / gm_tau)
                     ce = -math.expm1(-h / gm_tau) * gm_tau
@@ -347,10 +173,10 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
             if tc >= t_g[i + 1] and i < Ng - 2:
                 i += 1
             if dT >= dt_cov and tc < ts:  # a long gap: propagate the covariance on the way
-                _flush(P, Att, Atp, Aq, dT, v[8], rrw2, qM2, Minv, GG, pq, W, U, v[9], gm_tau, gm_sigma2, xz, co)
+                flush(P, Att, Atp, Aq, dT, v[8], rrw2, qM2, Minv, GG, pq, W, U, v[9], gm_tau, gm_sigma2, xz, co)
                 dT = 0.0
         if dT > 0.0:
-            _flush(P, Att, Atp, Aq, dT, v[8], rrw2, qM2, Minv, GG, pq, W, U, v[9], gm_tau, gm_sigma2, xz, co)
+            flush(P, Att, Atp, Aq, dT, v[8], rrw2, qM2, Minv, GG, pq, W, U, v[9], gm_tau, gm_sigma2, xz, co)
             dT = 0.0
         q_pred[j, :] = q
         q_post[j, :] = q
@@ -360,7 +186,7 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
         nu = v[1]
         qerror_into(q, q_meas[j], nu)
         nu_out[j, :] = nu
-        nis = _update(P, nu, R, gate, K, L, Z, dx)
+        nis = update_joseph(P, nu, R, gate, K, L, Z, dx)
         accepted_since_init, consec_rej, n_reinit, to_prior = gate_outcome(
             status, nis_out, j, nis, j_init, accepted_since_init, consec_rej, n_reinit)
         if status[j] == INIT:  # the attitude was lost (or started on an outlier): restart from here
@@ -368,11 +194,11 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
                 b[:] = b0
                 M[:, :] = M0
                 P[:, :] = P0
-                _set_params(M, Minv, GG)
+                set_params(M, Minv, GG)
                 if gm:
                     gs[:6] = gs0[:6]
                     gs[6] = ts
-            _restart_attitude(P, R)
+            restart_attitude(P, R)
             rate_variance_forms(P, Minv, pq)
             q[:] = q_meas[j]
             q_post[j, :] = q
@@ -389,17 +215,17 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
                 for k in range(3):
                     gs[k] += dx[18 + k]
                     gs[3 + k] += dx[15 + k]
-            _set_params(M, Minv, GG)
+            set_params(M, Minv, GG)
             rate_variance_forms(P, Minv, pq)
             q_post[j, :] = q
         if ts >= t_next and n_hist < H - 1:
             hist_t[n_hist] = ts
-            _record(hist, n_hist, b, M, P)
+            record(hist, n_hist, b, M, P)
             n_hist += 1
             t_next = t_hist0 + hist_dt * (math.floor((ts - t_hist0) / hist_dt + 1e-9) + 1.0)
     gs[7] = t_s[j_last]
     if hist_t[n_hist - 1] < t_s[j_last]:
         hist_t[n_hist] = t_s[j_last]
-        _record(hist, n_hist, b, M, P)
+        record(hist, n_hist, b, M, P)
         n_hist += 1
     return n_hist, n_reinit
