@@ -3,11 +3,13 @@
 >>> calibrate_many(["pass_001", "pass_002"], "out/fleet")   # doctest: +SKIP
 
 Writes ``out_dir/<dataset name>/calibration.json`` (the document ``orbcal calibrate`` writes
-for the one method), ``out_dir/trend.parquet`` (one row a dataset, in epoch order: its
-``epoch`` from ``meta.json``, ``status``, and every parameter ``p`` of
-:data:`~orbcal.montecarlo.runs.PARAMETERS` with ``sigma_p``, SI) and ``out_dir/trend.png``
-(bias, scale factor and misalignment against the epoch with ±1σ bands). A dataset that
-cannot be read or calibrated is a row with its reason in ``status``; the others go on.
+for the one method), ``out_dir/trend.parquet`` (one row a dataset, in the order of the true
+instants of their epochs: its ``epoch`` from ``meta.json`` as written, ``epoch_utc`` that
+epoch read on the dataset's ``time_system`` and given in UTC, ``status``, and every
+parameter ``p`` of :data:`~orbcal.montecarlo.runs.PARAMETERS` with ``sigma_p``, SI) and
+``out_dir/trend.png`` (bias, scale factor and misalignment against the epoch with ±1σ
+bands). A dataset that cannot be read or calibrated is a row with its reason in ``status``;
+the others go on.
 Workers read the datasets (their paths must be visible to them); the client writes.
 """
 
@@ -23,6 +25,7 @@ import pyarrow.parquet as pq
 
 from orbcal.errors import OrbcalInputError
 from orbcal.montecarlo.runs import PARAMETERS, failure_reason, parameter_values, tune_allocator
+from orbcal.telemetry.timescales import SCALES, epoch_instant, format_instant
 
 __all__ = ["FleetOutcome", "calibrate_many", "calibrate_path", "fig_trend", "trend_schema"]
 
@@ -48,8 +51,9 @@ def trend_schema() -> pa.Schema:
 def calibrate_path(path: str, method: str) -> dict:
     """One task: read the dataset at ``path``, calibrate with ``method``; never raises.
 
-    Returns ``{"status", "epoch", "document", "value", "sigma"}`` (``document`` the
-    ``calibration.json`` dict without provenance; None values on failure).
+    Returns ``{"status", "epoch", "time_system", "document", "value", "sigma"}`` (``epoch``
+    and ``time_system`` as ``meta.json`` gives them, the latter upper-case, "UTC" when not
+    given; ``document`` the ``calibration.json`` dict without provenance; None values on failure).
     """
     import warnings
 
@@ -67,20 +71,44 @@ def calibrate_path(path: str, method: str) -> dict:
             doc["warnings"] = list(ds.warnings) + list(doc.get("warnings", []))
             value, P = parameter_values(r)
             sigma = np.sqrt(np.clip(np.diag(P), 0.0, None))
-            return {"status": "ok", "epoch": ds.epoch, "document": doc, "value": value.tolist(),
-                    "sigma": sigma.tolist()}
+            return {"status": "ok", "epoch": ds.epoch, "time_system": _time_system(ds.meta), "document": doc,
+                    "value": value.tolist(), "sigma": sigma.tolist()}
         except Exception as exc:  # noqa: BLE001 - one bad dataset is its row, the others go on
-            return {"status": failure_reason(exc), "epoch": None, "document": None, "value": None, "sigma": None}
+            return _failed(failure_reason(exc))
 
 
-def _epoch_utc(epoch):
+def _failed(status: str) -> dict:
+    return {"status": status, "epoch": None, "time_system": None, "document": None, "value": None, "sigma": None}
+
+
+def _time_system(meta) -> str:
+    """``meta.json``'s ``time_system`` (the reader has validated it), upper-case; "UTC" when absent."""
+    value = (meta or {}).get("time_system")
+    return "UTC" if value is None else str(value).strip().upper()
+
+
+def _epoch_utc(epoch, time_system="UTC"):
+    """The UTC instant of ``epoch`` (ISO 8601 on ``time_system``), a timezone-aware datetime
+    to the microsecond; None when there is no epoch, it does not read on that scale, or the
+    scale is none of :data:`~orbcal.telemetry.timescales.SCALES`.
+
+    The conversion is :mod:`orbcal.telemetry.timescales` (leap seconds from ERFA). An instant
+    inside a UTC leap second (``23:59:60.x``), which a datetime cannot hold, is given as
+    ``23:59:59.999999`` of that day (the order of instants is kept, not strictly).
+    """
     if not epoch:
         return None
+    scale = "UTC" if time_system is None else str(time_system).strip().upper()
+    if scale not in SCALES:
+        return None
     try:
-        t = datetime.fromisoformat(str(epoch))
+        tag = format_instant(epoch_instant(str(epoch), scale), "UTC", ndp=6)
     except ValueError:
         return None
-    return t.replace(tzinfo=UTC) if t.tzinfo is None else t.astimezone(UTC)
+    day, clock = tag.split("T")
+    if clock.startswith("23:59:60"):
+        clock = "23:59:59.999999"
+    return datetime.fromisoformat(f"{day}T{clock}").replace(tzinfo=UTC)
 
 
 def _names(paths):
@@ -139,7 +167,7 @@ def calibrate_many(dataset_paths, out_dir, *, scheduler=None, workers=None, meth
             try:
                 res = f.result()
             except Exception as exc:  # noqa: BLE001 - a lost worker: that dataset's reason
-                res = {"status": failure_reason(exc), "epoch": None, "document": None, "value": None, "sigma": None}
+                res = _failed(failure_reason(exc))
             name = name_of[f.key]
             results[name] = res
             if res["document"] is not None:
@@ -152,8 +180,8 @@ def calibrate_many(dataset_paths, out_dir, *, scheduler=None, workers=None, meth
     rows = []
     for name, p in zip(names, paths, strict=True):
         r = results[name]
-        row = {"dataset": name, "path": str(p), "epoch": r["epoch"], "epoch_utc": _epoch_utc(r["epoch"]),
-               "method": method, "status": r["status"]}
+        row = {"dataset": name, "path": str(p), "epoch": r["epoch"],
+               "epoch_utc": _epoch_utc(r["epoch"], r.get("time_system")), "method": method, "status": r["status"]}
         for k, q in enumerate(PARAMETERS):
             row[q] = math.nan if r["value"] is None else r["value"][k]
             row[f"sigma_{q}"] = math.nan if r["sigma"] is None else r["sigma"][k]
