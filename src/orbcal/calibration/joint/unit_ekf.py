@@ -18,19 +18,23 @@ and ``_unit_ekf_steps``.
   parity basis of the sample's channels at ``M̂``).
 - Star samples of every head with ``α̂_k``, the latency term ``−ω τ`` (``ω`` the gyro's 1-s mean).
 
-Noise levels from ``meta.json`` or, per channel and head, from the data (``unit.unit_model``);
-not re-estimated from the residuals (the triad EKF's second pass).
+Noise levels from ``meta.json`` or, per channel and head, from the data (``unit.unit_model``); those
+``meta.json`` does not state (each head's star σ, the RRW) re-estimated from the residuals and the
+filter run again, as the unit batch (``unit_noise.noise_stages``: at most 3 passes, the star σ
+while it changes by more than 2 %, the RRW after the first; ``diagnostics["passes"]``).
 """
 
 import numpy as np
 
 from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul
 from orbcal.calibration.joint import _unit_ekf_kernels as _k
+from orbcal.calibration.joint.batch import accepted_span
 from orbcal.calibration.joint.ekf import JACOBIAN_REL_FLOOR, RATE_FLOOR, STAR_SIGMA_FLOOR, screen_star, store_settings
 from orbcal.calibration.joint.noise import gauss_markov_from_meta, remaining_rrw
 from orbcal.calibration.joint.parameters import PRIOR_LIMITED, PRIOR_SIGMA_B, PRIOR_SIGMA_M, undetermined
 from orbcal.calibration.joint.status import GATE_NIS, StarStatus
 from orbcal.calibration.joint.unit import unique_rows, unit_model, unit_parameter_names, unit_prior
+from orbcal.calibration.joint.unit_noise import Residuals, noise_stages
 from orbcal.calibration.result import CalibrationResult
 from orbcal.errors import DatasetError
 from orbcal.estimation.robust import robust_sigma
@@ -107,25 +111,37 @@ class UnitKalmanFilter:
 
     def fit(self, ds):
         """Run the filter on ``ds``; returns self with ``result_`` (a :class:`CalibrationResult`),
-        ``bias_G_``, ``M_``, ``covariance_``."""
+        ``bias_G_``, ``M_``, ``covariance_``. Levels ``meta.json`` does not state are re-estimated
+        from each pass's residuals and the filter run again (``unit_noise.noise_stages``)."""
         if np.any(np.asarray(self.misalignment_process_noise, float) != 0.0):
             raise DatasetError("ekf: misalignment_process_noise is not modelled for a gyro unit (only the triad EKF "
                                "tracks a varying M)")
         um = unit_model(ds)
         if um.t_g.size < 3:
             raise DatasetError(f"{ds.source or 'dataset'}: fewer than 3 gyro samples")
+        gyro = self._inputs(ds, um)
+
+        def one_pass(um, last):
+            inp = self._star_inputs(um, gyro)
+            out = self._run(um, inp)
+            if np.sum(out["status"] == StarStatus.ACCEPTED) < 10:
+                raise DatasetError(f"{ds.source or 'dataset'}: fewer than 10 star samples accepted by the filter")
+            st = out["status"].copy()
+            st[st == StarStatus.SCREENED] = StarStatus.REJECTED  # on the gyro chain, no residual
+            t_s = um.t_s - (out["tau"] - um.tau0)
+            return (inp, out), Residuals(out["q_pred"], out["q_post"], st, t_s, accepted_span(t_s, st), out["alpha"],
+                                         out["M"])
+
+        um, (inp, out), passes = noise_stages(um, one_pass)
         self._um = um
-        inp = self._inputs(ds, um)
-        out = self._run(um, inp)
-        if np.sum(out["status"] == StarStatus.ACCEPTED) < 10:
-            raise DatasetError(f"{ds.source or 'dataset'}: fewer than 10 star samples accepted by the filter")
-        self.result_ = self._result(um, inp, out)
+        self.result_ = self._result(um, inp, out, passes)
         self.bias_G_, self.M_, self.covariance_ = self.result_.bias_G, self.result_.M, self.result_.covariance
         return self
 
     # inputs ------------------------------------------------------------------------------
     def _inputs(self, ds, um):
-        N, K = um.N, um.K
+        """The gyro's inputs of the kernel (what the star levels do not change: once per fit)."""
+        N = um.N
         incr = um.kind != "rate"
         t_g, y, ok = um.t_g, um.data, um.ok
         ok_int = ok if incr else ok[:-1] & ok[1:]
@@ -151,23 +167,31 @@ class UnitKalmanFilter:
             d = int(m.sum()) - 3
             if d > 0:
                 V0[p][m, :d] = np.linalg.svd(um.H[m] / sig_ch[m, None], full_matrices=True)[0][:, 3:]
+        inp = dict(pat_int=pat_int, pat_row=pat_row, masks=np.ascontiguousarray(masks, np.int8), yW=yW, yD=yD, yT=yT,
+                   thr2=thr2, w=w, sig_ch=sig_ch, V0=V0, D=D, gm=gauss_markov_from_meta(getattr(ds, "meta", None)))
+        if self.screen:  # the gyro's nominal angle in S for the pre-screen
+            rate = y if incr else 0.5 * (y[1:] + y[:-1])
+            w_S = np.einsum("kij,kj->ki", Gn[pat_int], rate)
+            cum_S = np.zeros((t_g.size, 3))
+            cum_S[1:] = np.cumsum(w_S * np.diff(t_g)[:, None], axis=0)
+            inp["cum_S"] = cum_S
+            inp["arw_S"] = float(np.sqrt(np.trace(Gn[pat_int[0]] @ np.diag(um.arw**2) @ Gn[pat_int[0]].T) / 3.0))
+        return inp
+
+    def _star_inputs(self, um, gyro):
+        """``gyro`` (:meth:`_inputs`) with the star levels of ``um``: ``var_h`` (K, 3) rad² and the
+        pre-screen's ``use`` (Ns,) int8."""
         sig = np.maximum(um.star_sigma, STAR_SIGMA_FLOOR)
         C_h = dcm_from_quat(um.q_SS_nom)
         var_S = np.einsum("kij,kj,kij->ki", C_h, sig**2, C_h)  # each head's variances about S's axes
         use = np.ones(um.t_s.size, np.int8)
         if self.screen:
-            rate = y if incr else 0.5 * (y[1:] + y[:-1])
-            w_S = np.einsum("kij,kj->ki", Gn[pat_int], rate)
-            cum_S = np.zeros((t_g.size, 3))
-            cum_S[1:] = np.cumsum(w_S * np.diff(t_g)[:, None], axis=0)
-            arw_S = float(np.sqrt(np.trace(Gn[pat_int[0]] @ np.diag(um.arw**2) @ Gn[pat_int[0]].T) / 3.0))
-            for k in range(K):
+            for k in range(um.K):
                 rows = np.flatnonzero(um.head == k)
                 q_S = qmul(um.q_meas[rows], qconj(um.q_SS_nom[k]))
-                use[rows] = screen_star(t_g, cum_S, um.t_s[rows], q_S, np.eye(3), np.sqrt(var_S[k]), arw_S)
-        return dict(pat_int=pat_int, pat_row=pat_row, masks=np.ascontiguousarray(masks, np.int8), yW=yW, yD=yD, yT=yT,
-                    thr2=thr2, w=w, sig_ch=sig_ch, V0=V0, D=D, var_h=np.ascontiguousarray(sig**2), use=use,
-                    gm=gauss_markov_from_meta(getattr(ds, "meta", None)))
+                use[rows] = screen_star(um.t_g, gyro["cum_S"], um.t_s[rows], q_S, np.eye(3), np.sqrt(var_S[k]),
+                                        gyro["arw_S"])
+        return {**gyro, "var_h": np.ascontiguousarray(sig**2), "use": use}
 
     def _layout(self, um, gm):
         N, K = um.N, um.K
@@ -211,7 +235,7 @@ class UnitKalmanFilter:
                     n_reinit=int(n_reinit), prior=prior, layout=(n_par, i_tau, i_s, i_g, n), rrw=rrw)
 
     # the result ---------------------------------------------------------------------------
-    def _result(self, um, inp, out):
+    def _result(self, um, inp, out, passes):
         from orbcal.calibration.joint import messages as _w
 
         N = um.N
@@ -269,7 +293,7 @@ class UnitKalmanFilter:
                       "star_sigma": np.sqrt(inp["var_h"]).tolist(), "source": dict(um.noise_source),
                       **({"gyro_bias_instability": inp["gm"][0], "gyro_bias_instability_tau_s": inp["gm"][1]}
                          if inp["gm"] else {})},
-            "passes": 1, "span_s": span, "undetermined": weak_names, "parameter_names": names,
+            "passes": passes, "span_s": span, "undetermined": weak_names, "parameter_names": names,
             "parameter_covariance": cov.tolist(), "attitude_sigma_rad": np.sqrt(np.diag(P)[:3]).tolist(),
             "prior": {"sigma_b": float(prior[0]), "sigma_M": float(prior[N])},
         }
