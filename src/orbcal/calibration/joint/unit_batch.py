@@ -19,14 +19,12 @@ from typing import NamedTuple
 import numpy as np
 
 from orbcal.attitude.quaternion import qconj, qmul, quat_log, sign_continuous
-from orbcal.calibration.joint import noise as _n
 from orbcal.calibration.joint.batch import screen_suspects
 from orbcal.calibration.joint.parameters import PRIOR_LIMITED, PRIOR_SIGMA_B, PRIOR_SIGMA_M, undetermined
 from orbcal.calibration.joint.status import ACCEPTED, INIT, REJECTED
 from orbcal.calibration.joint.unit import (
     UnitPass,
     _combine,
-    _gains,
     _head_frames,
     parity_information,
     run_pass,
@@ -35,6 +33,7 @@ from orbcal.calibration.joint.unit import (
     unit_parameter_names,
     unit_prior,
 )
+from orbcal.calibration.joint.unit_noise import Residuals, _chain, noise_stages
 from orbcal.calibration.result import CalibrationResult
 
 __all__ = ["fit_unit"]
@@ -92,14 +91,6 @@ class Screen(NamedTuple):
     lost: int
 
 
-def _chain(res):
-    """``(idx, Π)``: the processed samples and the gyro-only attitude along them (4 each)."""
-    idx = np.flatnonzero(res.status >= ACCEPTED)
-    Pi = np.empty((idx.size, 4))
-    _n._chain(res.q_pred, res.q_post, idx, Pi)
-    return idx, Pi
-
-
 def _screen(um, b, M, alpha, tau, latency, prior, k=10.0) -> Screen:
     """Pre-screen gross star outliers before the first pass, per head (the triad's test): the
     star-to-star rotation of a head's consecutive samples against the gyro's, differenced (the
@@ -133,48 +124,18 @@ def _screen(um, b, M, alpha, tau, latency, prior, k=10.0) -> Screen:
 
 def _noise_stages(um, b, M, alpha, tau, latency, prior, gate, log, max_iterations, tol_sigma, screen):
     """The Gauss-Newton passes, and, where ``meta.json`` is silent, the star σ of each head and the
-    RRW re-estimated from the residuals and the passes run again (at most three stages, as the
-    triad's: the star σ while it changes by more than 2 %, the RRW after the first)."""
-    est_star = [h for h in range(um.K) if um.noise_source.get(f"star_sigma_{um.head_ids[h]}") == "estimated"]
-    est_rrw = um.noise_source.get("gyro_rrw") == "assumed 0" and not um.gauss_markov
-    prev = None
-    for stage in range(1, 4):
-        b, M, alpha, tau, res, converged = _gauss_newton(um, b, M, alpha, tau, latency, prior, gate, log,
-                                                         max_iterations, tol_sigma, screen, prev)
-        if stage == 3 or not (est_star or est_rrw):
-            break
-        prev, changed = res, False
-        idx, Pi = _chain(res)
-        q_SS, C, _ = _head_frames(um, alpha)
-        Gs, GQ = _gains(um, M)
-        p0 = int(np.bincount(um.pat).argmax())  # the most common channel pattern
-        dt = float(np.median(np.diff(um.t_g)))
-        sig = um.star_sigma.copy()
-        for h in est_star:
-            m = np.flatnonzero(um.head[idx] == h)
-            Pk = np.ascontiguousarray(qmul(Pi[m], q_SS[h]))  # the gyro's attitude of head h's frame
-            s_h = _n.star_sigma_from_residuals(res.t_s[idx[m]], um.q_meas[idx[m]], Pk, Pk, res.status[idx[m]], 0.0,
-                                               dt, False)
-            if s_h is None:
-                continue
-            if um.kind == "rate":  # the trapezoid shares the gyro sample at the star time (noise.py)
-                s_h = np.sqrt(s_h**2 + np.diag(C[h].T @ GQ[p0] @ C[h]) * dt / 4.0)
-            if np.max(np.abs(s_h / sig[h] - 1.0)) > 0.02:
-                sig[h], changed = s_h, True
-        um = replace(um, star_sigma=sig)
-        if est_rrw and stage == 1:
-            m = np.flatnonzero(um.head[idx] == 0)
-            arw_S = float(np.sqrt(np.trace(GQ[p0]) / 3.0))
-            u_S, q, sq = _n.rrw_from_residuals(res.t_s[idx[m]], um.q_meas[idx[m]], Pi[m], Pi[m], res.status[idx[m]],
-                                               um.star_sigma[0], arw_S, res.span)
-            src = {**um.noise_source, "gyro_rrw": "estimated", "gyro_rrw_fit": {"rrw_squared": q, "sigma": sq}}
-            um = replace(um, noise_source=src)
-            if u_S > 0:  # the walk in S is G diag(σ_u²) Gᵀ: one σ_u for every channel
-                g2 = float(np.trace(Gs[p0] @ Gs[p0].T) / 3.0)
-                um, changed = replace(um, rrw=np.full(um.N, np.sqrt(q / g2))), True
-        if not changed:
-            break
-    return b, M, alpha, tau, res, converged, um
+    RRW re-estimated from the residuals and the passes run again
+    (:func:`~orbcal.calibration.joint.unit_noise.noise_stages`, the unit EKF's too: at most three
+    stages, as the triad's: the star σ while it changes by more than 2 %, the RRW after the first)."""
+
+    def stage(um, last):
+        start, prev = ((b, M, alpha, tau), None) if last is None else (last[:4], last[4])
+        out = _gauss_newton(um, *start, latency, prior, gate, log, max_iterations, tol_sigma, screen, prev)
+        r = out[4]
+        return out, Residuals(r.q_pred, r.q_post, r.status, r.t_s, r.span, out[2], out[1])
+
+    um, out, _ = noise_stages(um, stage)
+    return (*out, um)
 
 
 WINDOW_BEFORE_S = 1.0  # a jump detected at t is left out from t − this (the test window's length)
