@@ -34,10 +34,7 @@ RATE_COLUMNS = ("wx", "wy", "wz")
 INCREMENT_COLUMNS = ("dthx", "dthy", "dthz")
 QUAT_COLUMNS = ("q0", "q1", "q2", "q3")
 STAR_NORM_TOL = 1e-3
-# a star sample at most this far (s) before the first or after the last gyro sample is inside the
-# gyro record (time tags from different clocks and rounding): the estimators use it, propagating
-# over the end interval's rate (``orbcal.calibration.joint.steps``); one constant for both
-GYRO_EDGE_TOL_S = 1e-6
+GYRO_EDGE_TOL_S = 1e-6  # a star sample this close (s) outside the gyro record is inside it (joint.steps uses it)
 UNIT_EXACT = 4 * np.finfo(float).eps  # |norm - 1| at or below: unit to rounding, kept as is
 
 
@@ -361,9 +358,8 @@ def check_overlap(t_gyro: np.ndarray, t_star: np.ndarray, gyro_name: str, star_n
 
 
 def outside_gyro_record(t_gyro: np.ndarray, t_star: np.ndarray, star_name: str) -> list[str]:
-    """A warning (or none) counting the star samples more than ``GYRO_EDGE_TOL_S`` before the
-    first or after the last gyro sample: no estimator can use them (nothing propagates the
-    attitude there). A sample within the tolerance is used (and not counted)."""
+    """A warning (or none) counting the star samples more than ``GYRO_EDGE_TOL_S`` before the first or
+    after the last gyro sample: no estimator can use them (nothing propagates the attitude there)."""
     before = int(np.searchsorted(t_star, t_gyro[0] - GYRO_EDGE_TOL_S, side="left"))
     after = int(t_star.size - np.searchsorted(t_star, t_gyro[-1] + GYRO_EDGE_TOL_S, side="right"))
     if before + after == 0:
