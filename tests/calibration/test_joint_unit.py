@@ -93,7 +93,7 @@ def test_nees_over_20_seeds(unit):
 
 def test_six_gyros_two_heads_and_a_jumping_gyro_against_truth_and_bound():
     from orbcal.calibration.joint.unit import unit_model
-    from orbcal.calibration.joint.unit_batch import _mask_channel
+    from orbcal.calibration.joint.unit_faults import mask_channel
 
     H = six()
     rng = np.random.default_rng(6)
@@ -112,7 +112,7 @@ def test_six_gyros_two_heads_and_a_jumping_gyro_against_truth_and_bound():
                           [r.star_latency_s_sigma]])
     z = (est - np.concatenate([b, M.ravel(), ALPHA_1, [0.03]])) / sig
     assert np.all(np.abs(z) < 3.0), z  # gyro 5's bias too: only its samples before the jump count
-    um = _mask_channel(unit_model(ds), 4, left["t"])
+    um = mask_channel(unit_model(ds), 4, left["t"])
     bound = unit_bound(ds, M, w_S, estimate_latency=True, um=um)  # the bound of the data used
     det = ~bound.undetermined
     assert bound.names[int(np.flatnonzero(~det)[0])] == "M[4,2]"  # no turn about z before the jump

@@ -28,11 +28,11 @@ from orbcal.calibration.joint.unit import (
     _head_frames,
     parity_information,
     run_pass,
-    unique_rows,
     unit_model,
     unit_parameter_names,
     unit_prior,
 )
+from orbcal.calibration.joint.unit_faults import fit_leaving_out, note_left_out, parity_outputs
 from orbcal.calibration.joint.unit_noise import Residuals, _chain, noise_stages
 from orbcal.calibration.result import CalibrationResult
 
@@ -48,38 +48,24 @@ def fit_unit(ds, *, estimate_latency=False, prior_sigma_b=PRIOR_SIGMA_B, prior_s
     prior = unit_prior(um, estimate_latency, prior_sigma_b, prior_sigma_M)
     b, M = np.zeros(N), um.H.copy()
     alpha, tau = np.zeros((K - 1, 3)), um.tau0
-    log, left_out, jumps = [], [], []
+    log = []
     gate = np.inf if gate_nis is None else float(gate_nis)
     screen = _screen(um, b, M, alpha, tau, estimate_latency, prior)
     b, M, alpha, tau, res, converged, um = _noise_stages(um, b, M, alpha, tau, estimate_latency, prior, gate, log,
                                                          max_iterations, tol_sigma, screen)
-    while True:
-        if N - len(left_out) <= 4:
-            break
-        new = _isolated_jumps(um, M, b, left_out)
-        if not new:
-            break
-        for f, t0 in new:  # a channel that jumped stops contributing from its detection on
-            um = _mask_channel(um, f.channel, t0)
-            left_out.append((f.channel, t0))
-            jumps.append(f)
-        b, M, alpha, tau, res, converged = _gauss_newton(um, b, M, alpha, tau, estimate_latency, prior, gate, log,
-                                                         max_iterations, tol_sigma, screen)
+
+    def refit(um_masked):  # from the estimate so far, the masked channel missing
+        state = _gauss_newton(um_masked, *last[:4], estimate_latency, prior, gate, log, max_iterations, tol_sigma,
+                              screen)
+        last[:] = state
+        return state[1], state[0], state
+
+    last = [b, M, alpha, tau, res, converged]
+    um, _, jumps, left_out = fit_leaving_out(um, refit, M, b)
+    b, M, alpha, tau, res, converged = last
     out = _result(um, b, M, alpha, tau, res, prior, log, converged, estimate_latency, method, gate_nis,
                   max_iterations, screen.lost)
-    if jumps:  # the masked channels' detections (the masked data show them as stopped instead)
-        masked = {ch for ch, _ in left_out}
-        keep = [f for f in out.diagnostics["faults"] if not (f["kind"] == "stopped" and f["channel"] in masked)]
-        out.diagnostics["faults"] = sorted([f.__dict__ | {"candidates": list(f.candidates)} for f in jumps] + keep,
-                                           key=lambda f: f["t"])
-        out.warnings = [w for w in out.warnings if not any(w.startswith(f"parity: gyro {ch + 1} stopped")
-                                                           for ch in masked)]
-        out.warnings += [f.describe() for f in jumps]
-        for ch, t0 in left_out:
-            out.warnings.append(f"{method}: gyro {ch + 1} left out of the estimate from t = {t0:.3f} s on (a parity "
-                                "fault isolated it)")
-    out.diagnostics["left_out"] = [{"channel": ch, "t": t0} for ch, t0 in left_out]
-    return out
+    return note_left_out(out, jumps, left_out, method)
 
 
 class Screen(NamedTuple):
@@ -136,30 +122,6 @@ def _noise_stages(um, b, M, alpha, tau, latency, prior, gate, log, max_iteration
 
     um, out, _ = noise_stages(um, stage)
     return (*out, um)
-
-
-WINDOW_BEFORE_S = 1.0  # a jump detected at t is left out from t − this (the test window's length)
-
-
-def _isolated_jumps(um, M, b, left_out):
-    """``[(fault, t_from)]`` of parity faults isolated to one channel not yet left out."""
-    from orbcal.calibration.joint.parity import detect_faults
-
-    t_r = um.t_g if um.kind == "rate" else 0.5 * (um.t_g[1:] + um.t_g[:-1])
-    cs = um.arw / np.sqrt(float(np.median(np.diff(um.t_g))))
-    done = {ch for ch, _ in left_out}
-    return [(f, max(float(t_r[0]), f.t - WINDOW_BEFORE_S)) for f in detect_faults(t_r, um.data, M, b, um.ok, cs)
-            if f.kind == "parity" and f.channel >= 0 and f.channel not in done]
-
-
-def _mask_channel(um, ch, t0):
-    """``um`` with channel ``ch`` missing from ``t0`` (s) on."""
-    t_r = um.t_g if um.kind == "rate" else 0.5 * (um.t_g[1:] + um.t_g[:-1])
-    ok = um.ok.copy()
-    ok[t_r >= t0, ch] = False
-    patterns, pat = unique_rows(ok[:-1] & ok[1:] if um.kind == "rate" else ok)
-    return replace(um, ok=ok, data=np.ascontiguousarray(np.where(ok, um.data, 0.0)), pat=pat, patterns=patterns,
-                   masks=unique_rows(ok))
 
 
 COARSE_EVERY = 5  # the coarse first pass uses every this many star instants
@@ -254,19 +216,8 @@ def _result(um, b, M, alpha, tau, res: UnitPass, prior, log, converged, latency,
         sl = slice(4 * N + 3 * (k - 1), 4 * N + 3 * k)
         heads[str(h)] = {"relative_alignment_error": alpha[k - 1].tolist(),
                          "relative_alignment_error_sigma": sig[sl].tolist(), "star_samples": n_h}
-    faults, parity = [], None
-    if N > 3:
-        from orbcal.calibration.joint.parity import detect_faults, parity_residual
-
-        t_r = um.t_g if um.kind == "rate" else 0.5 * (um.t_g[1:] + um.t_g[:-1])
-        dt = float(np.median(np.diff(um.t_g)))
-        cs = um.arw / np.sqrt(dt)
-        faults = detect_faults(t_r, um.data, M, b, um.ok, cs)
-        warnings += [f.describe() for f in faults]
-        pr = parity_residual(t_r, um.data, M, b, um.ok, cs)
-        step = max(1, t_r.size // 20000)
-        parity = {"t": t_r[::step], "p": pr.p[::step],
-                  "sigma": pr.sigma.tolist(), "normalised_rms": pr.normalised_rms.tolist()}
+    faults, parity = parity_outputs(um, M, b)
+    warnings += [f.describe() for f in faults]
     nu = res.nu[acc]
     nis_mean = float(np.mean(res.nis[acc])) if acc.any() else float("nan")
     diag = {
