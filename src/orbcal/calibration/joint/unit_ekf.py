@@ -15,7 +15,10 @@ and ``_unit_ekf_steps``.
   component against its noise and against the σ the parameters' whole covariance gives it) on
   the channels' window means corrected by ``G``.
 - N > 3: the parity of every gyro sample measures ``b`` and ``M`` (rank N − 3 per sample, a
-  parity basis of the sample's channels at ``M̂``).
+  parity basis of the sample's channels at ``M̂``); with the final ``M̂``, ``b̂`` the parity
+  residual and its fault detection go into the result, and a fault isolated to one channel
+  (N ≥ 5) has that channel left out from its detection on and the filter run again, as the
+  batch does (``unit_faults``).
 - Star samples of every head with ``α̂_k``, the latency term ``−ω τ`` (``ω`` the gyro's 1-s mean).
 
 Noise levels from ``meta.json`` or, per channel and head, from the data (``unit.unit_model``); those
@@ -34,6 +37,7 @@ from orbcal.calibration.joint.noise import gauss_markov_from_meta, remaining_rrw
 from orbcal.calibration.joint.parameters import PRIOR_LIMITED, PRIOR_SIGMA_B, PRIOR_SIGMA_M, undetermined
 from orbcal.calibration.joint.status import GATE_NIS, StarStatus
 from orbcal.calibration.joint.unit import unique_rows, unit_model, unit_parameter_names, unit_prior
+from orbcal.calibration.joint.unit_faults import fit_leaving_out, note_left_out, parity_outputs
 from orbcal.calibration.joint.unit_noise import Residuals, noise_stages
 from orbcal.calibration.result import CalibrationResult
 from orbcal.errors import DatasetError
@@ -133,8 +137,18 @@ class UnitKalmanFilter:
                                          out["M"])
 
         um, (inp, out), passes = noise_stages(um, one_pass)
+        result = self._result(um, inp, out, passes)
+
+        def refit(um_masked):  # the levels found, the masked channel missing from its fault on
+            nonlocal gyro
+            gyro = self._inputs(ds, um_masked)
+            (inp_m, out_m), _ = one_pass(um_masked, None)
+            res = self._result(um_masked, inp_m, out_m, passes + 1)
+            return res.M, res.bias_G, res
+
+        um, refitted, jumps, left_out = fit_leaving_out(um, refit, result.M, result.bias_G)
         self._um = um
-        self.result_ = self._result(um, inp, out, passes)
+        self.result_ = note_left_out(result if refitted is None else refitted, jumps, left_out, "ekf")
         self.bias_G_, self.M_, self.covariance_ = self.result_.bias_G, self.result_.M, self.result_.covariance
         return self
 
@@ -270,6 +284,8 @@ class UnitKalmanFilter:
         est = [k for k, v in um.noise_source.items() if v == "estimated"]
         if est:
             warnings.append(f"ekf: noise levels estimated from the data ({', '.join(est)})")
+        faults, parity = parity_outputs(um, out["M"], b)
+        warnings += [f.describe() for f in faults]
         nis_mean = float(np.mean(out["nis"][acc])) if acc.any() else float("nan")
         if acc.sum() > 100 and not 0.5 < nis_mean / 3.0 < 2.0:
             warnings.append(f"ekf: mean NIS {nis_mean:.2f} (expected 3): the noise levels do not fit the data")
@@ -296,7 +312,10 @@ class UnitKalmanFilter:
             "passes": passes, "span_s": span, "undetermined": weak_names, "parameter_names": names,
             "parameter_covariance": cov.tolist(), "attitude_sigma_rad": np.sqrt(np.diag(P)[:3]).tolist(),
             "prior": {"sigma_b": float(prior[0]), "sigma_M": float(prior[N])},
+            "faults": [f.__dict__ | {"candidates": list(f.candidates)} for f in faults],
         }
+        if parity is not None:
+            diag["parity"] = parity
         if i_s:
             diag["bias_end_G"] = (out["b"] + (out["gs"][:N] if i_g else 0.0)).tolist()
         res = CalibrationResult("ekf", b, out["M"].copy(), cov[:4 * N, :4 * N], None, warnings=warnings,
