@@ -56,6 +56,7 @@ from orbcal.calibration.result import CalibrationResult
 from orbcal.errors import DatasetError
 from orbcal.estimation.robust import robust_sigma as _robust_sigma
 from orbcal.estimation.robust import running_median_into
+from orbcal.telemetry._streams import GYRO_EDGE_TOL_S
 
 __all__ = ["CalibrationKalmanFilter", "calibrate_ekf", "FilterRun", "STAR_SIGMA_FLOOR", "store_settings"]
 
@@ -124,7 +125,7 @@ def screen_star(t_g, cum, t_s, q_meas, C_SG, star_sigma, arw, k=SCREEN_K):
     ``k`` robust σ. A causal filter would need one sample of look-ahead for this.
     """
     use = np.ones(t_s.size, np.int8)
-    idx = np.flatnonzero((t_s >= t_g[0]) & (t_s <= t_g[-1]))
+    idx = np.flatnonzero((t_s >= t_g[0] - GYRO_EDGE_TOL_S) & (t_s <= t_g[-1] + GYRO_EDGE_TOL_S))  # as the kernels
     if idx.size < 30:
         return use
     G = np.column_stack([np.interp(t_s[idx], t_g, cum[:, a]) for a in range(3)])
