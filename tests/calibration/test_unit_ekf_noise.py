@@ -160,7 +160,15 @@ def _same(a, b):
     return a == b
 
 
+FAULTS = ("faults", "parity", "left_out")  # added since the reference (joint.unit_faults): not compared
+
+
+def _warnings(r):
+    return [w for w in r.warnings if not w.startswith("parity: ")]
+
+
 def _identical(r, c, skip=()):
+    skip = tuple(skip) + FAULTS
     return all(np.array_equal(getattr(r, k), getattr(c, k)) for k in ("bias_G", "M", "covariance")) \
         and r.star_latency_s == c.star_latency_s and r.star_latency_s_sigma == c.star_latency_s_sigma \
         and _same(r.star_heads, c.star_heads) \
@@ -171,7 +179,7 @@ def _identical(r, c, skip=()):
 def test_stated_levels_give_the_committed_filter_bit_for_bit(redundant, committed):
     r = calibrate_unit_ekf(redundant, estimate_latency=True)  # every level stated (RRW, GM bias, both heads)
     c = committed.calibrate_unit_ekf(redundant, estimate_latency=True)
-    assert r.diagnostics["passes"] == 1 and r.warnings == c.warnings and _identical(r, c)
+    assert r.diagnostics["passes"] == 1 and _warnings(r) == _warnings(c) and _identical(r, c)
     # star σ and ARW stated, the RRW not: fitted (0 here), so the estimate is the one pass's
     H = cone(4)
     rng = np.random.default_rng(0)
@@ -182,4 +190,4 @@ def test_stated_levels_give_the_committed_filter_bit_for_bit(redundant, committe
     assert noise["source"]["gyro_rrw"] == "estimated" and "gyro_rrw_fit" in noise["source"]
     assert _identical(r, c, skip=("noise",)) and _same({**noise, "source": None}, {**noise_c, "source": None})
     said = [w for w in r.warnings if w.startswith("ekf: noise levels estimated from the data (gyro_rrw)")]
-    assert len(said) == 1 and [w for w in r.warnings if w not in said] == c.warnings
+    assert len(said) == 1 and [w for w in _warnings(r) if w not in said] == _warnings(c)
