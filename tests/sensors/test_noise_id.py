@@ -90,6 +90,29 @@ def test_synthetic_white_noise_random_walk_and_ramp_are_recovered_within_their_s
     assert np.allclose(fit.avar_model[0], F @ fit.c, rtol=1e-12)
 
 
+def test_segments_edf_is_greenhalls_for_each_noise_type_asked_again_or_not():
+    # the EDF of each segment is remembered by (α, m, N): a refit with other noise types, or
+    # another axis with the same segments, must get Greenhall's numbers for what it asks
+    import allantools
+
+    rng = np.random.default_rng(7)
+    segs = [rng.standard_normal(n) for n in (3000, 1200, 700)]
+    first = allan_curve(segs, 0.5)
+    for alpha in (0, -2, 2, -1, 0):
+        c = first.with_alpha(np.full(first.tau.shape, alpha))
+        m = np.rint(c.tau / 0.5).astype(int)
+        for j in range(c.tau.size):
+            inv = 0.0
+            for n_s, w in zip(c.n_phase, c.weights[:, j], strict=True):
+                if w > 0:
+                    try:
+                        e = allantools.edf_greenhall(alpha=alpha, d=2, m=int(m[j]), N=n_s, overlapping=True)
+                    except NotImplementedError:
+                        e = allantools.edf_greenhall(alpha=1, d=2, m=int(m[j]), N=n_s, overlapping=True)
+                    inv += w * w / e
+            assert c.edf[j] == 1.0 / inv
+
+
 def test_increment_gyro_quantisation_is_the_white_phase_term():
     # an integrating gyro that carries its quantisation remainder: angle error uniform in ±q/2,
     # white phase noise Q = q/√12 (IEEE 952 C.1)

@@ -8,8 +8,14 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from orbcal.sensors.noise_ml import LR_MIN, fit_gauss_markov_ml
-from orbcal.sensors.noise_whittle import expected_periodogram, periodogram, whittle_kernel
+from orbcal.sensors.noise_ml import LR_MIN, fit_gauss_markov_ml, fit_gauss_markov_ml_axes
+from orbcal.sensors.noise_whittle import (
+    expected_periodogram,
+    periodogram,
+    whittle_kernel,
+    whittle_nll,
+    whittle_scores,
+)
 from orbcal.units import DEG_PER_H, DEG_PER_SQRT_H
 
 SIGMA, TAU_C, ARW = 0.5 * DEG_PER_H, 300.0, 0.15 * DEG_PER_SQRT_H  # the paper scenario's gyro
@@ -78,6 +84,65 @@ def test_whittle_kernel_same_numbers_without_the_jit():
         G0, F0 = np.zeros(7), np.zeros((7, 7))
         d = (whittle_kernel(I, g, gp, tp, True, G0, F0) - whittle_kernel(I, g, gp, tm, True, G0, F0)) / (2 * h)
         assert d == pytest.approx(out[0][1][k], rel=1e-5, abs=1e-6)
+
+
+def _gm_closed_form_long_double(L, dt, tau_c, j):
+    """The AR(1)'s expected periodogram from its complex closed form
+    ``Δ(2 Re[1/(1−z) − z(1 − φ^L)/(L(1−z)²)] − 1)``, z = φe^{−iω}, in long double (the
+    cancellations of 1 − z at low frequency and of 2 Re s − 1 at high cost 3 fewer digits)."""
+    ld = np.longdouble
+    pi = ld("3.14159265358979323846264338327950288")
+    w = 2 * pi * np.asarray(j, ld) / ld(L)
+    phi = np.exp(-ld(dt) / ld(tau_c))
+    z = phi * np.exp(-1j * w.astype(np.clongdouble))
+    s = 1 / (1 - z) - z * (1 - phi ** ld(L)) / (ld(L) * (1 - z) ** 2)
+    return ld(dt) * (2 * s.real - 1)
+
+
+@pytest.mark.parametrize("tau_c", [1.0, 300.0, 120_960.0])  # a week at 10 Hz: 10 Δ to a fifth of L Δ
+def test_expected_periodogram_of_a_week_matches_the_closed_form_in_long_double(tau_c):
+    if np.finfo(np.longdouble).eps > 1e-18:
+        pytest.skip("no extended precision here")
+    L, dt = 6_048_001, 0.1
+    m = (L - 1) // 2
+    j = np.array([1, 2, 3, 10, 1000, 100_000, m // 2, m - 1, m])
+    g = expected_periodogram(L, dt, tau_c)[0][j - 1]
+    ref = _gm_closed_form_long_double(L, dt, tau_c, j)
+    assert np.all(np.abs(g - ref) <= 1e-12 * np.abs(ref))
+
+
+def test_the_scoring_kernels_give_the_full_kernels_numbers_bit_for_bit():
+    # a scoring step needs G and F only, a profile −ln L only: the same loop, the same sums
+    rng = np.random.default_rng(8)
+    for fit_phase, n_ax in ((True, 3), (False, 3), (True, 1), (False, 1)):
+        p = 1 + n_ax * (2 if fit_phase else 1)
+        I = rng.exponential(size=(n_ax, 2001))
+        g, gp = rng.uniform(0.5, 2.0, 2001), rng.uniform(0.0, 4.0, 2001)
+        theta = rng.uniform(0.1, 1.0, p)
+        theta[-1] = 0.0
+        G, F, G2, F2 = np.zeros(p), np.zeros((p, p)), np.full(p, 7.0), np.full((p, p), 7.0)
+        nll = whittle_kernel(I, g, gp, theta, fit_phase, G, F)
+        whittle_scores(I, g, gp, theta, fit_phase, G2, F2)
+        assert whittle_nll(I, g, gp, theta, fit_phase) == nll
+        np.testing.assert_array_equal(G2, G)
+        np.testing.assert_array_equal(F2, F)
+        np.testing.assert_array_equal(F, F.T)
+
+
+def test_joint_and_per_axis_fits_from_one_set_of_periodograms_are_the_separate_fits():
+    dt = 2.0
+    y = _gm_white(np.random.default_rng(21), 5400, dt, q=1e-5)
+    segs = [y[:2000], y[2100:]]
+    steps = []
+    joint, *per_axis = fit_gauss_markov_ml_axes(segs, dt, progress=lambda d, t: steps.append((d, t)))
+    alone = [fit_gauss_markov_ml(segs, dt)] + [fit_gauss_markov_ml([s[:, a] for s in segs], dt, axes=(0,))
+                                               for a in range(3)]
+    for a, b in zip([joint] + per_axis, alone, strict=True):
+        np.testing.assert_array_equal(a.cov, b.cov)
+        assert (a.sigma, a.tau_c, a.tau_c_sigma, a.arw, a.white_phase, a.neg_loglik, a.lr_white) == (
+            b.sigma, b.tau_c, b.tau_c_sigma, b.arw, b.white_phase, b.neg_loglik, b.lr_white)
+    done = [d for d, _ in steps]
+    assert done == sorted(done) and done[-1] == steps[-1][1]
 
 
 def test_ml_sigma_is_honest_over_50_seeds():

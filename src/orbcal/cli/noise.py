@@ -6,7 +6,7 @@ from typing import Annotated
 
 import typer
 
-from orbcal.cli._common import console, guarded
+from orbcal.cli._common import console, guarded, progress_bar
 
 __all__ = ["noise_command"]
 
@@ -31,9 +31,10 @@ def noise_command(
 
     if diff_tau_min is not None and not diff_tau_min > 0:
         raise DatasetError(f"--diff-tau-min: must be a number > 0 s, got {diff_tau_min}")
-    ds = read_dataset(dataset, load_truth=False)
+    with progress_bar(f"reading {dataset.name}") as update:  # bars on a terminal only (as calibrate)
+        ds = read_dataset(dataset, load_truth=False, progress=update)
     try:
-        result = identify_noise(ds, diff_tau_min=diff_tau_min, use_star=not no_star)
+        result = identify_noise(ds, diff_tau_min=diff_tau_min, use_star=not no_star, progress=progress_bar)
     except DatasetError as e:
         raise DatasetError(f"{dataset}: {e}") from None
     doc = {**provenance(command="noise", dataset=str(dataset)), **noise_report(result)}

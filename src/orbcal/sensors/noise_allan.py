@@ -4,6 +4,7 @@ gap-free segments, Greenhall's equivalent degrees of freedom and the χ² interv
 No I/O; the fit of its terms is :mod:`orbcal.sensors.noise_id`.
 """
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -58,16 +59,23 @@ class AllanCurve:
                        self.weights)
 
 
+@functools.lru_cache(maxsize=1 << 16)
+def _edf_segment(alpha, m, n):
+    """Greenhall's EDF of one segment of ``n`` phase points at τ = m τ0 for noise ``alpha``,
+    remembered: the three axes of a record share their segments' lengths, and a refit asks
+    again for the τ whose noise type did not change (thousands of segments: most of the cost)."""
+    try:
+        return allantools.edf_greenhall(alpha=alpha, d=2, m=m, N=n, overlapping=True)
+    except NotImplementedError:  # white PM with fewer than 3 spans of 2τ: take flicker PM's
+        return allantools.edf_greenhall(alpha=1, d=2, m=m, N=n, overlapping=True)
+
+
 def _edf(alpha, m, n_phase, weights):
     """EDF of a weighted mean of independent segments' AVAR: ``1/EDF = Σ w_s²/EDF_s``."""
     inv = 0.0
     for n_s, w in zip(n_phase, weights, strict=True):
         if w > 0:
-            try:
-                e = allantools.edf_greenhall(alpha=int(alpha), d=2, m=int(m), N=int(n_s), overlapping=True)
-            except NotImplementedError:  # white PM with fewer than 3 spans of 2τ: take flicker PM's
-                e = allantools.edf_greenhall(alpha=1, d=2, m=int(m), N=int(n_s), overlapping=True)
-            inv += w * w / e
+            inv += w * w / _edf_segment(int(alpha), int(m), int(n_s))
     return 1.0 / inv
 
 

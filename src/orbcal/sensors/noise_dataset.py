@@ -7,6 +7,7 @@ the figure.
 """
 
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -15,7 +16,7 @@ from scipy.optimize import nnls
 from orbcal.errors import DatasetError
 from orbcal.sensors.noise_allan import allan_curve
 from orbcal.sensors.noise_id import FLICKER_FLOOR, GM_PEAK_RATIO, fit_allan, fit_gauss_markov
-from orbcal.sensors.noise_ml import fit_gauss_markov_ml, rate_segments
+from orbcal.sensors.noise_ml import fit_gauss_markov_ml_axes, rate_segments
 from orbcal.sensors.noise_series import gyro_minus_star_series, gyro_series
 from orbcal.telemetry.dataset import SensorSpec
 from orbcal.units import ARCSEC, DEG_PER_H, DEG_PER_H_PER_SQRT_H, DEG_PER_SQRT_H, HOUR
@@ -141,22 +142,44 @@ def _curve_json(c, fit=None, ml=None, axis=0):
     return out
 
 
-def _fits(name, series, tau_min, per_curve, info):
+@contextmanager
+def _stage(progress, description):
+    """``progress(description)``'s context (yielding ``update(done, total)``), or a silent one."""
+    if progress is None:
+        yield lambda done, total: None
+    else:
+        with progress(description) as update:
+            yield update
+
+
+def _fits(name, series, tau_min, per_curve, info, progress=None):
+    label = name.replace("_", " ")
     alpha = 2 if series.data_type == "phase" else 0
-    curves = [allan_curve(series.axis(i), series.tau0, data_type=series.data_type, alpha=alpha) for i in range(3)]
-    per_axis = [fit_allan(c, tau_min=tau_min) for c in curves]
-    joint = fit_allan(curves, per_curve=per_curve, tau_min=tau_min)
-    gm_axis = [fit_gauss_markov(c, tau_min=tau_min) for c in curves]
-    gm_joint = fit_gauss_markov(curves, per_curve=per_curve, tau_min=tau_min)
+    with _stage(progress, f"{label}: Allan deviation") as update:
+        curves = []
+        for i in range(3):
+            update(i, 7)
+            curves.append(allan_curve(series.axis(i), series.tau0, data_type=series.data_type, alpha=alpha))
+        update(3, 7)
+        per_axis = [fit_allan(c, tau_min=tau_min) for c in curves]
+        update(4, 7)
+        joint = fit_allan(curves, per_curve=per_curve, tau_min=tau_min)
+        update(5, 7)
+        gm_axis = [fit_gauss_markov(c, tau_min=tau_min) for c in curves]
+        update(6, 7)
+        gm_joint = fit_gauss_markov(curves, per_curve=per_curve, tau_min=tau_min)
+        update(7, 7)
     info = {**info, "tau0_s": series.tau0, "span_s": series.span_s, "segments": len(series.segments),
             "dropped_samples": series.dropped}
     ml_joint, ml_axis = None, []
-    try:
-        segs, dt = rate_segments(series)
-        ml_joint = fit_gauss_markov_ml(segs, dt)
-        ml_axis = [fit_gauss_markov_ml([s[:, i] for s in segs], dt, axes=(0,)) for i in range(3)]
-    except (DatasetError, np.linalg.LinAlgError) as e:  # too short, or no noise to fit (a constant record)
-        info["maximum_likelihood_not_done"] = str(e) or type(e).__name__
+    with _stage(progress, f"{label}: likelihood (τ_c grid, Brent)") as update:
+        try:
+            segs, dt = rate_segments(series)
+            fits = fit_gauss_markov_ml_axes(segs, dt, progress=update)
+            ml_joint = next(fits)
+            ml_axis = list(fits)  # as before: a failed axis leaves the joint fit
+        except (DatasetError, np.linalg.LinAlgError) as e:  # too short, or no noise to fit (a constant record)
+            info["maximum_likelihood_not_done"] = str(e) or type(e).__name__
     return SourceFits(name, curves, per_axis, joint, gm_axis, gm_joint, tau_min, info, ml_joint, ml_axis)
 
 
@@ -186,7 +209,7 @@ def _preferred(src):
     return src.gm_joint if src.gm_joint.chi2 < src.joint.chi2 - 2.0 else src.joint
 
 
-def identify_noise(ds, *, diff_tau_min=None, use_star=True):
+def identify_noise(ds, *, diff_tau_min=None, use_star=True, progress=None):
     """Identify the gyro noise of a dataset.
 
     Parameters
@@ -197,6 +220,11 @@ def identify_noise(ds, *, diff_tau_min=None, use_star=True):
         intervals).
     use_star : bool
         Also analyse gyro minus star-derived rate.
+    progress : callable ``(description) -> context manager``, optional
+        Opened for each long phase of each source in turn (the gyro minus star series, the
+        Allan deviation and its fits, the likelihood over the τ_c grid and Brent's method),
+        its context an ``update(done, total)``: :func:`orbcal.cli._common.progress_bar`.
+        None: silent. The results do not depend on it.
 
     Returns
     -------
@@ -208,17 +236,19 @@ def identify_noise(ds, *, diff_tau_min=None, use_star=True):
         rad/s/√Hz, rad/s²/√Hz; star σ in rad).
     """
     g = gyro_series(ds.gyro)
-    sources = {"gyro": _fits("gyro", g, None, (), {"kind": ds.gyro.kind})}
+    sources = {"gyro": _fits("gyro", g, None, (), {"kind": ds.gyro.kind}, progress)}
     raw = _preferred(sources["gyro"])
     selected, reason = "gyro", f"the noise model describes the raw gyro (χ²/dof = {raw.chi2_red:.2f})"
     skipped = {}
     if use_star:
         try:
-            s, info = gyro_minus_star_series(ds.gyro, ds.star, ds.C_GS)
+            with _stage(progress, "gyro minus star: series") as update:
+                s, info = gyro_minus_star_series(ds.gyro, ds.star, ds.C_GS)
+                update(1, 1)
             tmin = diff_tau_min if diff_tau_min is not None else DIFF_TAU_MIN_INTERVALS * s.tau0
             info = {"regressed_E": info["E"].tolist(), "regressed_bias_rad_s": info["b"].tolist(),
                     "star_interval_s": info["star_interval_s"]}
-            sources["gyro_minus_star"] = _fits("gyro_minus_star", s, tmin, ("Q",), info)
+            sources["gyro_minus_star"] = _fits("gyro_minus_star", s, tmin, ("Q",), info, progress)
         except DatasetError as e:
             skipped["gyro_minus_star"] = str(e)
         if "gyro_minus_star" in sources and (raw.chi2_red > RAW_CHI2_RED_MAX or not raw.terms["N"].resolved):

@@ -36,10 +36,11 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from orbcal.errors import DatasetError
+from orbcal.sensors import noise_whittle as nw
 from orbcal.sensors.noise_id import TermFit
-from orbcal.sensors.noise_whittle import expected_periodogram, periodogram, whittle_kernel
 
-__all__ = ["MIN_ML_SEGMENT", "LR_MIN", "TAU_C_MIN_SAMPLES", "GaussMarkovML", "fit_gauss_markov_ml", "rate_segments"]
+__all__ = ["MIN_ML_SEGMENT", "LR_MIN", "TAU_C_MIN_SAMPLES", "GaussMarkovML", "fit_gauss_markov_ml",
+           "fit_gauss_markov_ml_axes", "rate_segments", "progress_steps"]
 
 MIN_ML_SEGMENT = 64  # samples: a shorter gap-free segment is left out of the likelihood
 _DLOG_TAU = 1e-3  # relative step of the numerical ∂/∂ln τ_c
@@ -51,6 +52,7 @@ LR_MIN = 9.0
 # τ_c is searched from this many sample intervals: a shorter correlation is high-frequency
 # colour (a coarse quantiser's remainder, a filter), not a bias, and it trades with the ARW
 TAU_C_MIN_SAMPLES = 10
+_BRENT_STEPS = 16  # a guess at Brent's evaluations, for the progress (on a week: 12–15)
 
 
 @dataclass(frozen=True)
@@ -122,18 +124,33 @@ def rate_segments(series):
 
 
 class _Problem:
-    """The periodograms of every segment and axis, and the bases that do not depend on τ_c."""
+    """The periodograms ``I`` (n_axes, n) of every segment, and the bases that do not depend on
+    τ_c (``bases``: those of another problem of the same segments)."""
 
-    def __init__(self, segments, dt, axes, fit_phase):
-        self.dt, self.axes, self.fit_phase = dt, list(axes), fit_phase
-        self.lengths = [s.shape[0] for s in segments]
-        self.I = np.array([np.concatenate([periodogram(s[:, a], dt) for s in segments]) for a in self.axes])
-        ph = [expected_periodogram(L, dt, 1.0)[2] for L in self.lengths]
-        self.g_phase = np.concatenate(ph)
+    def __init__(self, I, lengths, dt, fit_phase, bases=None):
+        self.I, self.lengths, self.dt, self.fit_phase = I, lengths, dt, fit_phase
+        self.axes = list(range(I.shape[0]))
+        self.L, self.u, self.g_phase = bases or (
+            np.array(lengths, np.int64), np.concatenate([nw.fourier_u(L) for L in lengths]),  # 1 − cos ω_j
+            np.concatenate([nw.expected_periodogram(L, dt, 1.0)[2] for L in lengths]))
         self.n = self.g_phase.size
 
+    @classmethod
+    def of(cls, segments, dt, axes, fit_phase, tick=lambda n: None):
+        I = []
+        for a in axes:  # ``tick(n)`` after the n-th axis's periodograms
+            I.append(np.concatenate([nw.periodogram(s[:, a], dt) for s in segments]))
+            tick(len(I))
+        return cls(np.array(I), [s.shape[0] for s in segments], dt, fit_phase)
+
+    def axis(self, k):
+        """Axis ``k`` alone (its periodograms not recomputed)."""
+        return _Problem(self.I[k:k + 1], self.lengths, self.dt, self.fit_phase, (self.L, self.u, self.g_phase))
+
     def g_gm(self, tau_c):
-        return np.concatenate([expected_periodogram(L, self.dt, tau_c)[0] for L in self.lengths])
+        out = np.empty(self.n)
+        nw.gm_expected_periodogram(self.u, self.L, self.dt, float(tau_c), out)
+        return out
 
     def n_lin(self):
         return 1 + len(self.axes) * (2 if self.fit_phase else 1)
@@ -149,10 +166,17 @@ def _score(prob, g, theta, n_iter=40, white_only=False):
         theta[0], free[0] = 0.0, False
     G, F = np.zeros(p), np.zeros((p, p))
     nll = math.inf
-    for _ in range(n_iter):
-        nll = whittle_kernel(prob.I, g, prob.g_phase, theta, prob.fit_phase, G, F)
+    for it in range(n_iter):
+        # −ln L (the logarithms, half the cost) only where it is returned: at the last
+        # iteration, where no variance moves, and after the converged step
+        if it == n_iter - 1:
+            nll = nw.whittle_kernel(prob.I, g, prob.g_phase, theta, prob.fit_phase, G, F)
+        else:
+            nw.whittle_scores(prob.I, g, prob.g_phase, theta, prob.fit_phase, G, F)
         act = free & ~((theta <= 0) & (G > 0))  # a variance at 0 whose gradient pushes below stays
         if not act.any():
+            if it < n_iter - 1:
+                nll = nw.whittle_nll(prob.I, g, prob.g_phase, theta, prob.fit_phase)
             break
         step = np.zeros(p)
         step[act] = np.linalg.solve(F[np.ix_(act, act)], G[act])
@@ -162,7 +186,7 @@ def _score(prob, g, theta, n_iter=40, white_only=False):
         d = new - theta
         theta = new
         if float(d[act] @ F[np.ix_(act, act)] @ d[act]) < 2e-6:
-            nll = whittle_kernel(prob.I, g, prob.g_phase, theta, prob.fit_phase, G, F)
+            nll = nw.whittle_kernel(prob.I, g, prob.g_phase, theta, prob.fit_phase, G, F)
             break
     return theta, nll, F.copy()
 
@@ -181,7 +205,27 @@ def _start(prob, g):
     return theta
 
 
-def fit_gauss_markov_ml(segments, dt, *, axes=(0, 1, 2), fit_phase=True, n_grid=16, lr_min=LR_MIN):
+def progress_steps(n_grid=16):
+    """The progress steps of one fit (``progress(done, total)`` of :func:`fit_gauss_markov_ml`):
+    a τ_c on the grid or of Brent's method each (Brent's are a guess), then one."""
+    return n_grid + _BRENT_STEPS + 1
+
+
+def _segments(segments, dt, axes):
+    """The segments of :data:`MIN_ML_SEGMENT` or more samples as (L, n_axes) arrays, checked."""
+    segs = [np.asarray(s, float) for s in segments if np.asarray(s).shape[0] >= MIN_ML_SEGMENT]
+    segs = [s[:, None] if s.ndim == 1 else s for s in segs]
+    if segs and any(not np.any(np.diff(s[:, a]) != 0) for s in segs for a in axes):
+        raise DatasetError("Gauss-Markov likelihood: a constant record (no noise to fit)")
+    if not segs:
+        raise DatasetError(f"Gauss-Markov likelihood: no gap-free segment of {MIN_ML_SEGMENT} or more samples")
+    L_max = max(s.shape[0] for s in segs)
+    if L_max * dt / 5.0 <= TAU_C_MIN_SAMPLES * dt * 1.5:  # the τ_c search range of _fit: too narrow
+        raise DatasetError(f"Gauss-Markov likelihood: the longest segment ({L_max} samples) is too short")
+    return segs
+
+
+def fit_gauss_markov_ml(segments, dt, *, axes=(0, 1, 2), fit_phase=True, n_grid=16, lr_min=LR_MIN, progress=None):
     """Maximum-likelihood Gauss-Markov σ, τ_c with per-axis ARW and white phase.
 
     Parameters
@@ -199,6 +243,8 @@ def fit_gauss_markov_ml(segments, dt, *, axes=(0, 1, 2), fit_phase=True, n_grid=
         Points of the log grid of τ_c before Brent's method refines the best.
     lr_min : float
         The least ``2Δln L`` over white noise alone that resolves σ (default :data:`LR_MIN`).
+    progress : callable ``(done, total)``, optional
+        Called after each τ_c the likelihood is profiled at, in :func:`progress_steps` steps.
 
     Returns
     -------
@@ -208,19 +254,35 @@ def fit_gauss_markov_ml(segments, dt, *, axes=(0, 1, 2), fit_phase=True, n_grid=
         2σ upper bound (the largest ``σ² + 2 sd(σ²)`` over the τ_c whose profile likelihood
         is within Δ(−ln L) = 2 of the best) and the reason, never a made-up value.
     """
-    segs = [np.asarray(s, float) for s in segments if np.asarray(s).shape[0] >= MIN_ML_SEGMENT]
-    segs = [s[:, None] if s.ndim == 1 else s for s in segs]
-    if segs and any(not np.any(np.diff(s[:, a]) != 0) for s in segs for a in axes):
-        raise DatasetError("Gauss-Markov likelihood: a constant record (no noise to fit)")
-    if not segs:
-        raise DatasetError(f"Gauss-Markov likelihood: no gap-free segment of {MIN_ML_SEGMENT} or more samples")
     axes = tuple(axes)
-    prob = _Problem(segs, dt, axes, fit_phase)
-    L_max = max(prob.lengths)
-    bounds = (TAU_C_MIN_SAMPLES * dt, L_max * dt / 5.0)
-    if bounds[1] <= bounds[0] * 1.5:
-        raise DatasetError(f"Gauss-Markov likelihood: the longest segment ({L_max} samples) is too short")
+    segs = _segments(segments, dt, axes)
+    return _fit(_Problem.of(segs, dt, axes, fit_phase), n_grid, lr_min, progress)
 
+
+def fit_gauss_markov_ml_axes(segments, dt, *, fit_phase=True, n_grid=16, lr_min=LR_MIN, progress=None):
+    """:func:`fit_gauss_markov_ml` of the three axes jointly, then of each alone (``axes=(0,)``),
+    from one set of periodograms; arguments as there, ``segments`` shape (L_i, 3) and
+    ``progress(done, total)`` over the periodograms and the four fits.
+
+    Yields
+    ------
+    GaussMarkovML
+        The joint fit, then those of x, y and z, each when it is done (an error in one leaves
+        those before it).
+    """
+    segs = _segments(segments, dt, (0, 1, 2))
+    per, total = progress_steps(n_grid), 3 + 4 * progress_steps(n_grid)  # the periodograms: 3 steps
+    prob = _Problem.of(segs, dt, (0, 1, 2), fit_phase, tick=lambda n: progress and progress(n, total))
+    for k in range(4):
+        part = None if progress is None else (lambda done, _, k=k: progress(3 + k * per + done, total))
+        yield _fit(prob if k == 0 else prob.axis(k - 1), n_grid, lr_min, part)
+
+
+def _fit(prob, n_grid, lr_min, progress):
+    """:func:`fit_gauss_markov_ml` of a :class:`_Problem`."""
+    dt, axes, fit_phase = prob.dt, prob.axes, prob.fit_phase
+    bounds = (TAU_C_MIN_SAMPLES * dt, max(prob.lengths) * dt / 5.0)
+    steps = progress_steps(n_grid)
     cache = {}
 
     def profile(log_tau):
@@ -228,6 +290,8 @@ def fit_gauss_markov_ml(segments, dt, *, axes=(0, 1, 2), fit_phase=True, n_grid=
         near = min(cache, key=lambda x: abs(x - log_tau)) if cache else None
         th, nll, _ = _score(prob, g, _start(prob, g) if near is None else cache[near][0])
         cache[log_tau] = (th, nll)
+        if progress is not None:
+            progress(min(len(cache), steps - 1), steps)
         return nll
 
     lt = np.linspace(math.log(bounds[0]), math.log(bounds[1]), n_grid)
@@ -277,6 +341,8 @@ def fit_gauss_markov_ml(segments, dt, *, axes=(0, 1, 2), fit_phase=True, n_grid=
         arw.append(_term("N", theta[k], cov[k + 1, k + 1]))
         phase.append(_term("Q", theta[k + 1], cov[k + 2, k + 2]) if fit_phase
                      else TermFit("Q", None, None, 0.0, "not fitted"))
+    if progress is not None:
+        progress(steps, steps)
     return GaussMarkovML(sigma=sig, tau_c=tau_c, tau_c_sigma=tau_sd, tau_c_bounds=bounds, arw=arw,
                          white_phase=phase, neg_loglik=float(nll), n_freq=prob.n * len(axes), cov=cov,
                          resolved=resolved, lr_white=float(lr))
@@ -297,23 +363,7 @@ def _covariance(prob, theta, tau_c):
     g = prob.g_gm(tau_c)
     dg = theta[0] * (prob.g_gm(tau_c * (1 + _DLOG_TAU)) - prob.g_gm(tau_c * (1 - _DLOG_TAU))) / (2.0 * _DLOG_TAU)
     p = theta.size + 1
-    Ft = np.zeros((p - 1, p - 1))
-    whittle_kernel(prob.I, g, prob.g_phase, theta, prob.fit_phase, np.zeros(p - 1), Ft)
-    F = np.zeros((p, p))
-    idx = np.r_[0, 2:p]
-    F[np.ix_(idx, idx)] = Ft
-    # the ln τ_c row: Σ_j (∂E I/∂ln τ_c)(∂E I/∂θ_k)/S²
-    stride = 2 if prob.fit_phase else 1
-    for a in range(len(prob.axes)):
-        kn = 1 + a * stride
-        S = np.maximum(theta[0] * g + theta[kn] + (theta[kn + 1] * prob.g_phase if prob.fit_phase else 0.0), 1e-300)
-        w = dg / S**2
-        F[1, 1] += dg @ w
-        F[1, 0] += g @ w
-        F[1, kn + 1] += np.sum(w)
-        if prob.fit_phase:
-            F[1, kn + 2] += prob.g_phase @ w
-    F[:, 1] = F[1, :]
+    F = nw.whittle_fisher_log_tau(prob.I, g, dg, prob.g_phase, theta, prob.fit_phase)
     free = np.ones(p, bool)
     free[2:] = theta[1:] > 0
     if theta[0] <= 0:
@@ -335,7 +385,8 @@ def _upper_bound(prob, lt, prof, nll_min, cache):
     for x in ok:
         th, _ = cache[x]
         g = prob.g_gm(math.exp(x))
-        _, _, F = _score(prob, g, th, n_iter=1)
+        F = np.zeros((th.size, th.size))
+        nw.whittle_scores(prob.I, g, prob.g_phase, th, prob.fit_phase, np.zeros(th.size), F)
         free = np.ones(th.size, bool)
         free[1:] = th[1:] > 0
         try:
