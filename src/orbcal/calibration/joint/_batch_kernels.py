@@ -212,12 +212,7 @@ def _pass(t_g, g_a, g_b, off_b, b_G, correct, w_j, t_s, q_meas, use, j0, Minv, a
             _s.predict_gm(P, x, Att, Atp, Aq, dT, rrw2, gm_tau, gm_sigma2, Minv, W, co)
         else:
             _s.predict(P, x, n, Att, Atp, Aq, dT, rrw2, Minv, W)
-        for r in range(3):
-            for c in range(3):
-                Att[r, c] = 1.0 if r == c else 0.0
-                Aq[r, c] = 0.0
-            for c in range(12):
-                Atp[r, c] = 0.0
+        _s.reset_transition(Att, Atp, Aq)
         dT = 0.0
         if estimate:
             qerror_into(q, q_meas[j], z)

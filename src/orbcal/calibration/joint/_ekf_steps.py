@@ -14,7 +14,7 @@ import numpy as np
 
 from orbcal._jit import jit
 from orbcal.calibration.joint._ekf_rates import rate_variance_forms
-from orbcal.calibration.joint.steps import predict_gm
+from orbcal.calibration.joint.steps import predict_gm, reset_transition
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 
 __all__ = ["inv3_into", "set_params", "add_m_walk", "predict15", "predict21", "update_joseph", "restart_attitude",
@@ -174,12 +174,7 @@ def flush(P, Att, Atp, Aq, dT, wsum, rrw2, qM2, Minv, GG, pq, W, U, wbar, gm_tau
     else:
         predict15(P, Att, Atp, Aq, dT, wbar, rrw2, qM2, Minv, GG, W, U)
     rate_variance_forms(P, Minv, pq)
-    for r in range(3):
-        for c in range(3):
-            Att[r, c] = 1.0 if r == c else 0.0
-            Aq[r, c] = 0.0
-        for c in range(12):
-            Atp[r, c] = 0.0
+    reset_transition(Att, Atp, Aq)
 
 
 @jit

@@ -36,7 +36,14 @@ from orbcal.calibration.joint._unit_ekf_steps import (
     update_star,
 )
 from orbcal.calibration.joint.status import ACCEPTED, INIT, SCREENED, UNUSED, gate_outcome
-from orbcal.calibration.joint.steps import after_record, before_record, gm_coefficients, step_end, substep
+from orbcal.calibration.joint.steps import (
+    after_record,
+    before_record,
+    gm_coefficients,
+    reset_transition,
+    step_end,
+    substep,
+)
 
 __all__ = ["run_unit_filter", "QUEUE"]
 
@@ -95,12 +102,7 @@ def _flush(P, n, N, Att, Atp, Aq, dT, G, rrw2, lay, gm_tau, gm_sigma2, co, W, V,
         if i_g > 0:
             gm_coefficients(dT, gm_tau, gm_sigma2, co)
         predict(P, n, N, Att, Atp, Aq, dT, G, rrw2, i_s, i_g, co, W, V, rows)
-        for r in range(3):
-            for c in range(3):
-                Att[r, c] = 1.0 if r == c else 0.0
-                Aq[r, c] = 0.0
-            for c in range(4 * N):
-                Atp[r, c] = 0.0
+        reset_transition(Att, Atp, Aq)
     if nq == 0:
         return False
     for m in range(nq):  # z = Uᵀ(δb + δg + δM ω̃) + n, cov n = I

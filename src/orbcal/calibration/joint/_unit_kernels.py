@@ -166,12 +166,7 @@ def unit_pass(t_g, w_a, w_b, w_j, pat, Gs, GQs, t_s, q_meas, head, Rh, Ch, w_tau
             continue
         if dT > 0.0:  # several heads at one instant: nothing to propagate between their samples
             _u.predict(P, x, n, N, i_s, i_g, Att, Atp, Aq, dT, rrw2, gm_tau, gm_s2, Gs[pat[i_last]], W, V, rows, co)
-        for r in range(3):
-            for c in range(3):
-                Att[r, c] = 1.0 if r == c else 0.0
-                Aq[r, c] = 0.0
-            for c in range(npg):
-                Atp[r, c] = 0.0
+        _s.reset_transition(Att, Atp, Aq)
         dT = 0.0
         hk = head[j]
         ia = 3 + npg + 3 * (hk - 1) if hk > 0 else -1

@@ -11,7 +11,6 @@ last gyro sample is inside the record (:func:`before_record`, :func:`after_recor
 propagation to it extrapolates the end interval's rate (:func:`step_end`), over at most 1 µs.
 """
 
-
 import math
 
 import numpy as np
@@ -22,19 +21,17 @@ from orbcal.calibration.joint.status import UNUSED
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 from orbcal.telemetry._streams import GYRO_EDGE_TOL_S
 
-__all__ = ["substep", "predict", "predict_gm", "gm_coefficients", "update", "reinit", "pair_consistent",
-           "start_pass", "before_record", "after_record", "step_end", "GYRO_EDGE_TOL_S"]
+__all__ = ["substep", "reset_transition", "predict", "predict_gm", "gm_coefficients", "update", "reinit",
+           "pair_consistent", "start_pass", "before_record", "after_record", "step_end", "GYRO_EDGE_TOL_S"]
 
 
 @jit
-def before_record(t_g, t):
-    """Is ``t`` (s) more than ``GYRO_EDGE_TOL_S`` before the first gyro sample ``t_g[0]``?"""
+def before_record(t_g, t):  # more than GYRO_EDGE_TOL_S before the first gyro sample?
     return t < t_g[0] - GYRO_EDGE_TOL_S
 
 
 @jit
-def after_record(t_g, t):
-    """Is ``t`` (s) more than ``GYRO_EDGE_TOL_S`` after the last gyro sample?"""
+def after_record(t_g, t):  # more than GYRO_EDGE_TOL_S after the last gyro sample?
     return t > t_g[t_g.shape[0] - 1] + GYRO_EDGE_TOL_S
 
 
@@ -94,6 +91,17 @@ def substep(w0, w1, wj, h, G, N, s, Q, Att, Atp, Aq, phi, C, A, T3, Tp):
         for c in range(3):
             Aq[r, c] = T3[r, 0] * C[c, 0] + T3[r, 1] * C[c, 1] + T3[r, 2] * C[c, 2] + s * Q[r, c]
 
+
+
+@jit
+def reset_transition(Att, Atp, Aq):
+    """A star interval's transition afresh: ``Att = I``, ``Atp = 0``, ``Aq = 0`` (every pass kernel)."""
+    for r in range(3):
+        for c in range(3):
+            Att[r, c] = 1.0 if r == c else 0.0
+            Aq[r, c] = 0.0
+        for c in range(Atp.shape[1]):
+            Atp[r, c] = 0.0
 
 @jit
 def predict(P, x, n, Att, Atp, Aq, dT, rrw2, Minv, W):
@@ -199,8 +207,7 @@ def update(P, x, n, nu, R, gate, do_gate, U, K, out_S):
 
 @jit
 def pair_consistent(q_post_a, q_pred_b, q_meas_a, q_meas_b, dt, R, arw, gate, w4, w4b, w4c, r3):
-    """Do two star samples agree with each other through the gyro (chi-square, 3 dof, with
-    the noise of both samples and the ARW in between)?"""
+    """Do two star samples agree through the gyro (χ², 3 dof, both samples' noise and the ARW between)?"""
     qconj_into(q_post_a, w4c)
     qmul_into(w4c, q_pred_b, w4)  # the gyro's rotation from a to b
     qconj_into(q_meas_a, w4c)
