@@ -71,7 +71,7 @@ def _identified_noise(ds):
     from orbcal.sensors.noise_dataset import noise_spec_from_dataset
 
     try:
-        found, noise_doc = noise_spec_from_dataset(ds, max_span_s=NOISE_SPAN_S)
+        found, noise_doc = noise_spec_from_dataset(ds, max_span_s=NOISE_SPAN_S, progress=progress_bar)  # on a tty
     except (DatasetError, ValueError, ArithmeticError) as exc:
         return ds, f"noise identification not possible ({exc}); the estimators estimate the levels", None
     new, said = {}, []
