@@ -73,14 +73,19 @@ def test_evaluate_prints_the_bound_of_a_plan_and_writes_it_as_json(tmp_path):
     js = tmp_path / "bound.json"
     res = _plan("--evaluate", str(out), "--json", str(js))
     assert res.exit_code == 0, res.output
-    for word in ("bias °/h", "bias rad/s", "δK ppm", "″", "exclusion outages are ignored"):
-        assert word in res.output
+    for word in ("bias °/h", "bias rad/s", "δK ppm", "″", "predicted lost to the Sun/Earth"):
+        assert word in res.output  # outages counted by default: the σ of what will be flown
     doc = json.loads(js.read_text())
     params = build_params(load_scenario("paper"))
-    ev = evaluate_plan(manoeuvre_list(load_scenario(out)), params)
+    ev = evaluate_plan(manoeuvre_list(load_scenario(out)), params, outages=True)
     assert doc["duration_s"] == pytest.approx(ev["duration_s"])
     assert np.allclose(doc["sigma_scale_ppm"], ev["sigma_scale_ppm"])
     assert doc["sensors"] == "scenario paper"
+    ideal = _plan("--evaluate", str(out), "--no-outages", "--json", str(tmp_path / "ideal.json"))
+    assert "exclusion outages are ignored" in ideal.output  # every sample a fix, said
+    ideal_doc = json.loads((tmp_path / "ideal.json").read_text())
+    assert ideal_doc["outages_included"] is False and doc["outages_included"] is True
+    assert np.all(np.asarray(ideal_doc["sigma_scale_ppm"]) <= np.asarray(doc["sigma_scale_ppm"]) * (1 + 1e-9))
 
 
 def test_evaluate_a_full_scenario_uses_its_own_sensors_unless_told(tmp_path):

@@ -220,7 +220,9 @@ def plan_command(
     evaluate: Annotated[str | None, typer.Option(
         "--evaluate", help="print the bound of this plan fragment or scenario instead of planning")] = None,
     outages: Annotated[bool, typer.Option(
-        "--outages/--no-outages", help="leave the star samples predicted lost to exclusions out of the bound")] = False,
+        "--outages/--no-outages", help="leave the star samples predicted lost to the Sun/Earth exclusions and "
+        "the rate limit out of the bound (the default: the σ of what will be flown; --no-outages: every sample a "
+        "fix)")] = True,
     optimise: Annotated[bool, typer.Option(
         "--optimise", help="search the shortest plan that meets the --require-* 1σ")] = False,
     require_bias: Annotated[float | None, typer.Option(help="required bias 1σ (°/h)")] = None,
