@@ -19,7 +19,8 @@ from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul, quat_exp, sig
 from orbcal.guidance.segments import Manoeuvre, build_segments, reference_series
 from orbcal.telemetry.dataset import Dataset
 
-__all__ = ["cone", "six", "perturb", "sequence", "unit_dataset", "nees_over_20_seeds", "runs_with_jit_on_and_off"]
+__all__ = ["cone", "six", "perturb", "sequence", "unit_dataset", "six_with_a_jump", "nees_over_20_seeds",
+           "runs_with_jit_on_and_off"]
 
 
 def cone(n, half_angle=0.955317):  # 54.7356°: the pyramid whose axes sum to an orthogonal frame
@@ -126,6 +127,18 @@ def unit_dataset(seed, H_B, M_S, b, *, manoeuvres=None, q_BS=(1.0, 0, 0, 0), mou
                              gyro_arw=arw if state_noise else None, star_sigma=sig0 if state_noise else None,
                              star_latency_s=tau_prior, **kw)
     return (ds, w_S) if with_rates else ds
+
+
+def six_with_a_jump(q_head_1, alpha_1):
+    """Six gyros (:func:`six`), a second head ``(q_head_1, alpha_1)`` (σ 3e-5, 3e-5, 2e-4 rad), 30 ms
+    latency (stated), gyro 5 (channel 4) jumping by 2e-3 rad/s at 1500 s. Returns the dataset, the
+    true ``M`` (6, 3) and ``b`` (6,) rad/s, and the true ``ω_S`` (Ng, 3) rad/s."""
+    H = six()
+    rng = np.random.default_rng(6)
+    M, b = perturb(H, rng), rng.normal(0, 1e-4, 6)
+    ds, w_S = unit_dataset(2, H, M, b, heads={1: (q_head_1, alpha_1, (3e-5, 3e-5, 2e-4))}, tau=0.03, tau_prior=0.03,
+                           jump=(4, 1500.0, 2e-3), with_rates=True)
+    return ds, M, b, w_S
 
 
 def nees_over_20_seeds(calibrate, H):

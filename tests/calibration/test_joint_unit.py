@@ -18,7 +18,7 @@ from orbcal.calibration.joint.unit_bound import unit_bound
 from orbcal.sim.kinematic import kinematic_dataset
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _unit_data import cone, nees_over_20_seeds, perturb, sequence, six, unit_dataset  # noqa: E402
+from _unit_data import cone, nees_over_20_seeds, perturb, sequence, six, six_with_a_jump, unit_dataset  # noqa: E402
 
 E_TRUE = np.array([[-0.004, 1.0e-3, -2.0e-3], [1.5e-3, 0.003, 8.0e-4], [-1.0e-3, 2.0e-3, -0.002]])
 Q_HEAD_1 = quat_exp(np.array([np.pi / 2, 0.0, 0.0]))  # a second head 90° from the first
@@ -95,11 +95,7 @@ def test_six_gyros_two_heads_and_a_jumping_gyro_against_truth_and_bound():
     from orbcal.calibration.joint.unit import unit_model
     from orbcal.calibration.joint.unit_faults import mask_channel
 
-    H = six()
-    rng = np.random.default_rng(6)
-    M, b = perturb(H, rng), rng.normal(0, 1e-4, 6)
-    ds, w_S = unit_dataset(2, H, M, b, heads={1: (Q_HEAD_1, ALPHA_1, (3e-5, 3e-5, 2e-4))}, tau=0.03, tau_prior=0.03,
-                           jump=(4, 1500.0, 2e-3), with_rates=True)
+    ds, M, b, w_S = six_with_a_jump(Q_HEAD_1, ALPHA_1)
     r = calibrate_batch(ds, estimate_latency=True)
     assert r.n_gyros == 6 and np.shape(r.axis_error) == (6, 2)
     # gyro 5 jumps by 2e-3 rad/s at 1500 s: the parity isolates it within a second, and it is left out after

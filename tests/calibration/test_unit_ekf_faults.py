@@ -17,7 +17,7 @@ from orbcal.calibration.joint.unit_batch import fit_unit
 from orbcal.calibration.joint.unit_ekf import calibrate_unit_ekf
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _unit_data import perturb, six, unit_dataset  # noqa: E402
+from _unit_data import six_with_a_jump as _six_with_a_jump  # noqa: E402
 
 Q_HEAD_1 = quat_exp(np.array([np.pi / 2, 0.0, 0.0]))
 ALPHA_1 = np.array([2e-4, -3e-4, 1e-4])
@@ -25,12 +25,7 @@ ALPHA_1 = np.array([2e-4, -3e-4, 1e-4])
 
 @pytest.fixture(scope="module")
 def six_with_a_jump():
-    H = six()
-    rng = np.random.default_rng(6)
-    M, b = perturb(H, rng), rng.normal(0, 1e-4, 6)
-    ds, _ = unit_dataset(2, H, M, b, heads={1: (Q_HEAD_1, ALPHA_1, (3e-5, 3e-5, 2e-4))}, tau=0.03, tau_prior=0.03,
-                         jump=(4, 1500.0, 2e-3), with_rates=True)
-    return ds, M, b
+    return _six_with_a_jump(Q_HEAD_1, ALPHA_1)[:3]
 
 
 def test_the_ekf_isolates_a_jumping_gyro_and_leaves_it_out(six_with_a_jump):
