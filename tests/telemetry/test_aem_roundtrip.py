@@ -160,8 +160,8 @@ def test_several_tracker_frames_need_star_heads(tmp_path):
     meta = json.loads((aem / "meta.json").read_text())
     meta["star_heads"] = {"1": {"aem_frame": "STARTRACKER_1"}, "2": {"aem_frame": "STARTRACKER_2"}}
     (aem / "meta.json").write_text(json.dumps(meta))
+    from orbcal.telemetry._columns import STAR_SPEC
     from orbcal.telemetry._meta import read_meta
-    from orbcal.telemetry._streams import STAR_SPEC
     from orbcal.telemetry.aem import read_star_aem
 
     tab = read_star_aem(aem / "star.aem", STAR_SPEC, read_meta(aem / "meta.json"))

@@ -11,7 +11,7 @@ from telemetry_cases import GYRO_CSV, STAR_CSV, STAR_Q, make, rejects, replace_l
 
 from orbcal.errors import DatasetError
 from orbcal.telemetry import _csv, _csv_fallback
-from orbcal.telemetry._streams import GYRO_SPEC, STAR_SPEC
+from orbcal.telemetry._columns import GYRO_SPEC, STAR_SPEC
 from orbcal.telemetry.reader import read_dataset
 
 GYRO_T = np.round(0.1 * np.arange(11), 1)

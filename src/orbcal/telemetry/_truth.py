@@ -24,8 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from orbcal.errors import DatasetError
+from orbcal.telemetry._columns import QUAT_COLUMNS, RATE_COLUMNS
 from orbcal.telemetry._meta import number_array, read_json_object, shown
-from orbcal.telemetry._streams import QUAT_COLUMNS, RATE_COLUMNS, check_increasing
+from orbcal.telemetry._streams import check_increasing
 from orbcal.telemetry._tables import TableSpec, find_table, read_table, table_format
 from orbcal.telemetry.dataset import Truth
 

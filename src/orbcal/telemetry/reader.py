@@ -18,22 +18,18 @@ from pathlib import Path
 import numpy as np
 
 from orbcal.errors import DatasetError
-from orbcal.telemetry._meta import Meta, read_meta, shown
-from orbcal.telemetry._streams import (
+from orbcal.telemetry._columns import (
     GYRO_SPEC,
     HEAD,
     INCREMENT_COLUMNS,
     QUAT_COLUMNS,
     RATE_COLUMNS,
     STAR_SPEC,
-    array_table,
     channel_valid_columns,
-    check_overlap,
-    gyro_stream,
     numbered_columns,
-    outside_gyro_record,
-    star_stream,
 )
+from orbcal.telemetry._meta import Meta, read_meta, shown
+from orbcal.telemetry._streams import array_table, check_overlap, gyro_stream, outside_gyro_record, star_stream
 from orbcal.telemetry._tables import RawTable, find_table, read_table
 from orbcal.telemetry._truth import read_truth
 from orbcal.telemetry.dataset import Dataset, StarHead

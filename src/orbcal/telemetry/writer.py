@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from orbcal.telemetry._streams import (
+from orbcal.telemetry._columns import (
     HEAD,
     INCREMENT_COLUMNS,
     QUAT_COLUMNS,
