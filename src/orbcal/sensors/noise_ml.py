@@ -308,8 +308,8 @@ def _fit(prob, n_grid, lr_min, progress):
         profile(best)
         theta, nll = cache[best]
     tau_c = math.exp(best)
-    cov = _covariance(prob, theta, tau_c)
     g = prob.g_gm(tau_c)
+    cov = _covariance(prob, theta, tau_c, g)
     nll_white = _score(prob, g, theta, white_only=True)[1]
     lr = 2.0 * (nll_white - nll)  # the likelihood-ratio statistic against no Gauss-Markov term
     at_edge = best - math.log(bounds[0]) < _EDGE or math.log(bounds[1]) - best < _EDGE
@@ -357,10 +357,10 @@ def _term(name, v2, var2):
     return TermFit(name, None, None, math.sqrt(max(v2, 0.0) + 2.0 * sd), f"not resolved ({why}); 2σ upper bound")
 
 
-def _covariance(prob, theta, tau_c):
+def _covariance(prob, theta, tau_c, g):
     """Inverse Whittle Fisher information of (σ², ln τ_c, N²_0, Q²_0, …): the kernel's
-    Fisher in θ, bordered by the ∂E I/∂ln τ_c = σ² ∂g/∂ln τ_c row; variances at 0 are fixed."""
-    g = prob.g_gm(tau_c)
+    Fisher in θ, bordered by the ∂E I/∂ln τ_c = σ² ∂g/∂ln τ_c row; variances at 0 are fixed.
+    ``g`` is ``prob.g_gm(tau_c)`` (the caller's, not computed again)."""
     dg = theta[0] * (prob.g_gm(tau_c * (1 + _DLOG_TAU)) - prob.g_gm(tau_c * (1 - _DLOG_TAU))) / (2.0 * _DLOG_TAU)
     p = theta.size + 1
     F = nw.whittle_fisher_log_tau(prob.I, g, dg, prob.g_phase, theta, prob.fit_phase)
