@@ -36,7 +36,7 @@ from orbcal._jit import jit
 from orbcal.attitude.kernels import qerror_into, qpropagate_inplace
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 
-__all__ = ["make_mekf_work", "mekf_propagate", "mekf_update", "run_mekf", "WORK_SHAPE"]
+__all__ = ["make_mekf_work", "mekf_propagate", "mekf_update", "mekf_reset_attitude", "run_mekf", "WORK_SHAPE"]
 
 WORK_SHAPE = (5, 6, 6)
 
@@ -267,6 +267,19 @@ def mekf_update(q_IB, b_B, P, q_IB_meas, R_B, gate, work):
 
 
 @jit
+def mekf_reset_attitude(P, R_B):
+    """Re-acquisition (in place on ``P`` (6, 6)): the attitude block ``R_B`` (3, 3) rad², its
+    cross terms with the bias 0, the bias block kept."""
+    for r in range(3):
+        for c in range(6):
+            P[r, c] = 0.0
+            P[c, r] = 0.0
+    for r in range(3):
+        for c in range(3):
+            P[r, c] = R_B[r, c]
+
+
+@jit
 def _segment_rate(omega_meas_B, k, t_a, dt_seg, t1, t2, linear_rate, out):
     """Mean measured rate over ``[t1, t2]`` inside the gyro interval ``[t_a, t_a + dt_seg]``.
 
@@ -378,13 +391,7 @@ def run_mekf(t_gyro, omega_meas_B, t_star, q_IB_meas, R_B, sigma_v, sigma_u, q0,
             if reset_after > 0 and n_rejected >= reset_after:
                 for i in range(4):
                     q[i] = q_IB_meas[j, i]
-                for r in range(3):
-                    for c in range(6):
-                        P[r, c] = 0.0
-                        P[c, r] = 0.0
-                for r in range(3):
-                    for c in range(3):
-                        P[r, c] = R_B[j, r, c]
+                mekf_reset_attitude(P, R_B[j])
                 resets[j] = True
                 n_rejected = 0
             j += 1

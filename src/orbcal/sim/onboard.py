@@ -28,7 +28,7 @@ import math
 from orbcal._jit import jit
 from orbcal.attitude.kernels import qconj_into, qerror_into, qmul_into, qpropagate_inplace
 from orbcal.estimation._linalg import sym3_inverse
-from orbcal.estimation.mekf import mekf_update
+from orbcal.estimation.mekf import mekf_reset_attitude, mekf_update
 
 __all__ = ["live_rate_into", "reopen_bias_into", "torque_model_rate_into", "fuse_heads_into", "take_fix",
            "RANK_TOL"]
@@ -311,13 +311,7 @@ def take_fix(knowledge, have_est, q_star, valid, q_BS, lag, w_fix, w_est, R_B, W
         n_rejected[0] = 0 if any_accepted else n_rejected[0] + 1
         if reset_after > 0 and n_rejected[0] >= reset_after:  # lost: re-acquire the attitude from the star tracker
             fuse_heads_into(q_meas, valid, W_B, q_est, tmp3b)
-            for r in range(3):
-                for c in range(6):
-                    P_f[r, c] = 0.0
-                    P_f[c, r] = 0.0
-            for r in range(3):
-                for c in range(3):
-                    P_f[r, c] = R_B[first, r, c]
+            mekf_reset_attitude(P_f, R_B[first])
             n_rejected[0] = 0
         return True
     # the star tracker's attitude replaces the propagated one (or starts the filter)
