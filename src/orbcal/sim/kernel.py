@@ -27,7 +27,7 @@ from orbcal.attitude.kernels import (
     qpropagate_inplace,
     rotate_inv_into,
 )
-from orbcal.control.pd import cross_into, momentum_into, pd_torque_into
+from orbcal.control.pd import pd_torque_into
 from orbcal.dynamics.orbit import gravity_gradient_into, orbit_position_unit_cs
 from orbcal.dynamics.rigid_flex import rk4_step
 from orbcal.dynamics.wheels import wheel_command_into, wheel_limit_into
@@ -265,14 +265,9 @@ def simulate_kernel(dt, k_start, k_end, n_steps, st, dyn, gd, ctl, ob, gy, sr, o
                     else:
                         # rate filter: predict with the torque model I ω̇ = T_c − ω × H (the
                         # torque held since the last sample), correct with the calibrated gyro
-                        momentum_into(I_B, W, h_w, w_est, tmp3b)
-                        cross_into(w_est, tmp3b, tmp3)
+                        torque_model_rate_into(I_B, f_I_inv, W, h_w, T_c, w_est, dt_g, w_est, tmp3, tmp3b)
                         for i in range(3):
-                            tmp3b[i] = T_c[i] - tmp3[i]
-                        _matvec(f_I_inv, tmp3b, tmp3)
-                        for i in range(3):
-                            wp = w_est[i] + dt_g * tmp3[i]
-                            w_est[i] = wp + f_rate_gain * (m_B[i] - b_f[i] - wp)
+                            w_est[i] += f_rate_gain * (m_B[i] - b_f[i] - w_est[i])
                 for i in range(3):
                     w_est_prev[i] = m_B[i]
 

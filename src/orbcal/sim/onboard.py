@@ -27,6 +27,7 @@ import math
 
 from orbcal._jit import jit
 from orbcal.attitude.kernels import qconj_into, qerror_into, qmul_into, qpropagate_inplace
+from orbcal.control.pd import cross_into, momentum_into
 from orbcal.estimation._linalg import sym3_inverse
 from orbcal.estimation.mekf import mekf_reset_attitude, mekf_update
 
@@ -156,17 +157,12 @@ def reopen_bias_into(P, G2B_new, G2B_old, var0):
 @jit
 def torque_model_rate_into(I_B, I_inv, W, h_w, T_c, w_B, dt, out, tmp, tmp_b):
     """``out = ω̂ + Δt I⁻¹ (T_c − ω̂ × (I ω̂ + W h))``: the rate one step on, from the torque
-    model alone (rad/s, B): the onboard rate when no three gyro axes are left."""
-    H0 = I_B[0, 0] * w_B[0] + I_B[0, 1] * w_B[1] + I_B[0, 2] * w_B[2]
-    H1 = I_B[1, 0] * w_B[0] + I_B[1, 1] * w_B[1] + I_B[1, 2] * w_B[2]
-    H2 = I_B[2, 0] * w_B[0] + I_B[2, 1] * w_B[1] + I_B[2, 2] * w_B[2]
-    for j in range(W.shape[1]):
-        H0 += W[0, j] * h_w[j]
-        H1 += W[1, j] * h_w[j]
-        H2 += W[2, j] * h_w[j]
-    tmp_b[0] = T_c[0] - (w_B[1] * H2 - w_B[2] * H1)
-    tmp_b[1] = T_c[1] - (w_B[2] * H0 - w_B[0] * H2)
-    tmp_b[2] = T_c[2] - (w_B[0] * H1 - w_B[1] * H0)
+    model alone (rad/s, B): the onboard rate when no three gyro axes are left, and the rate
+    filter's prediction (``out`` may be ``w_B``)."""
+    momentum_into(I_B, W, h_w, w_B, tmp_b)
+    cross_into(w_B, tmp_b, tmp)
+    for i in range(3):
+        tmp_b[i] = T_c[i] - tmp[i]
     for i in range(3):
         tmp[i] = I_inv[i, 0] * tmp_b[0] + I_inv[i, 1] * tmp_b[1] + I_inv[i, 2] * tmp_b[2]
     for i in range(3):
