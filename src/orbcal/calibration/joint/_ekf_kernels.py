@@ -35,7 +35,6 @@ from orbcal.attitude.kernels import qerror_into, qpropagate_inplace
 from orbcal.calibration.joint._ekf_rates import jacobian_rate, rate_variance_forms
 from orbcal.calibration.joint._ekf_steps import (
     flush,
-    inv3_into,
     raw_at,
     record,
     restart_attitude,
@@ -46,7 +45,7 @@ from orbcal.calibration.joint.status import ACCEPTED, INIT, SCREENED, UNUSED, ga
 from orbcal.calibration.joint.steps import after_record, before_record, step_end, substep
 from orbcal.sensors.correction import correct_into
 
-__all__ = ["run_filter", "inv3_into", "HIST_WIDTH"]
+__all__ = ["run_filter", "HIST_WIDTH"]
 
 HIST_WIDTH = 24  # b (3), vec M (9), σ_b (3), σ_M (9)
 
