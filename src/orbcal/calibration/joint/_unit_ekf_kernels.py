@@ -195,7 +195,7 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
                                                     np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
     bg, rc, re = np.zeros(N), np.zeros(N), np.zeros(N)
     qS, q_ev, t4a, t4b = np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4)
-    Ck, Rk = np.zeros((3, 3)), np.zeros((3, 3))
+    Ck, Rk, S3 = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3))
     b0, M0, al0, lat0, gs0, P0 = b.copy(), M.copy(), alpha.copy(), lat.copy(), gs.copy(), P.copy()
     d_lat = lat[0] - tau0 if i_tau >= 0 else 0.0
     _head_frame(head[j], q_meas[j], q_SS_nom, alpha, var_h, qS, Ck, Rk, t4a, t4b)
@@ -335,7 +335,7 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
                     a3 += Gs[p, r, c] * (yD[i0, c] + f * (yD[i1, c] - yD[i0, c]) - bgc)
                 oW[r], oD[r] = a2, a3
             jacobian_rate(I3, z3, oW, oD, thr2[p], 0.0, rel2, pq, wt, tmp)
-        nis = update_star(P, n, nu, Rk, Ck, ia, wt, i_tau, gate, U3, Kg, dx)
+        nis = update_star(P, n, nu, Rk, Ck, ia, wt, i_tau, gate, U3, Kg, dx, S3)
         accepted_since_init, consec_rej, n_reinit, to_prior = gate_outcome(
             status, nis_out, j, nis, j_init, accepted_since_init, consec_rej, n_reinit)
         if status[j] == INIT:  # the attitude was lost (or started on an outlier): restart from here

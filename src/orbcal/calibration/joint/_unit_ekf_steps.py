@@ -195,10 +195,10 @@ def rate_forms_into(P, G, N, pq):
 
 
 @jit
-def update_star(P, n, nu, Rk, Ck, ia, wt, it, gate, U, K, dx):
+def update_star(P, n, nu, Rk, Ck, ia, wt, it, gate, U, K, dx, S):
     """Kalman update with ``H = [I, C_k at ia (< 0: none), −ω at it (< 0: none)]`` and
     the full 3x3 ``Rk``; ``dx = K ν``. Returns the NIS, or −NIS when ``nu`` fails the gate (nothing
-    changed then)."""
+    changed then). ``S`` (3x3) works (the innovation covariance)."""
     for r in range(n):  # U = P Hᵀ
         for a in range(3):
             v = P[r, a]
@@ -207,7 +207,6 @@ def update_star(P, n, nu, Rk, Ck, ia, wt, it, gate, U, K, dx):
             if it >= 0:
                 v -= P[r, it] * wt[a]
             U[r, a] = v
-    S = np.empty((3, 3))
     for a in range(3):
         for c in range(3):
             v = U[a, c]
