@@ -30,6 +30,7 @@ from orbcal._jit import jit
 from orbcal.attitude.kernels import coning_increment_into, qerror_into, qpropagate_inplace
 from orbcal.calibration.joint import steps as _s
 from orbcal.calibration.joint.status import ACCEPTED, INIT, REJECTED
+from orbcal.sensors.correction import correct_into
 
 __all__ = ["filter_pass", "filter_pass_gyro", "filtered_cumulative"]
 
@@ -38,14 +39,11 @@ __all__ = ["filter_pass", "filter_pass_gyro", "filtered_cumulative"]
 def interval_rates(g_a, g_b, off_b, i, b_G, Minv, correct, wa, wb):
     """The rates at the start and end of gyro interval ``i``: ``wa = M⁻¹(g_a[i] − b)``,
     ``wb = M⁻¹(g_b[i + off_b] − b)`` (``correct``), else ``g_a[i]``, ``g_b[i + off_b]``
-    as they are (``correct_rates``' arithmetic, in its order)."""
+    as they are (``sensors.correction.correct_into``, ``correct_rates``' arithmetic)."""
     ib = i + off_b
     if correct:
-        xa, ya, za = g_a[i, 0] - b_G[0], g_a[i, 1] - b_G[1], g_a[i, 2] - b_G[2]
-        xb, yb, zb = g_b[ib, 0] - b_G[0], g_b[ib, 1] - b_G[1], g_b[ib, 2] - b_G[2]
-        for r in range(3):
-            wa[r] = Minv[r, 0] * xa + Minv[r, 1] * ya + Minv[r, 2] * za
-            wb[r] = Minv[r, 0] * xb + Minv[r, 1] * yb + Minv[r, 2] * zb
+        correct_into(Minv, g_a[i], b_G, wa)
+        correct_into(Minv, g_b[ib], b_G, wb)
     else:
         for r in range(3):
             wa[r] = g_a[i, r]
