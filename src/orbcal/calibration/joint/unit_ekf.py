@@ -33,7 +33,7 @@ from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul
 from orbcal.calibration.joint import _unit_ekf_kernels as _k
 from orbcal.calibration.joint.batch import accepted_span
 from orbcal.calibration.joint.ekf import JACOBIAN_REL_FLOOR, RATE_FLOOR, STAR_SIGMA_FLOOR, screen_star, store_settings
-from orbcal.calibration.joint.noise import gauss_markov_from_meta, remaining_rrw
+from orbcal.calibration.joint.noise import gauss_markov_from_meta
 from orbcal.calibration.joint.parameters import PRIOR_LIMITED, PRIOR_SIGMA_B, PRIOR_SIGMA_M, undetermined
 from orbcal.calibration.joint.status import GATE_NIS, StarStatus
 from orbcal.calibration.joint.unit import unique_rows, unit_model, unit_parameter_names, unit_prior
@@ -210,7 +210,7 @@ class UnitKalmanFilter:
     def _layout(self, um, gm):
         N, K = um.N, um.K
         n_par = 4 * N + 3 * (K - 1) + (1 if self.estimate_latency else 0)
-        rrw = um.rrw if gm is None else np.array([remaining_rrw(r, *gm) for r in um.rrw])
+        rrw = um.rrw_walking  # beside a Gauss-Markov term only the rest walks (unit_model)
         i_tau = 3 + 4 * N + 3 * (K - 1) if self.estimate_latency else -1
         has_s = gm is not None or bool(np.any(rrw > 0))
         i_s = 3 + n_par if has_s else 0
