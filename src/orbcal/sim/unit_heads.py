@@ -11,7 +11,8 @@ import numpy as np
 from orbcal.attitude.quaternion import sign_continuous
 from orbcal.calibration.gyro_unit import per_gyro_errors
 from orbcal.calibration.heads import relative_alignment_error
-from orbcal.telemetry._streams import array_table, gyro_stream, numbered_columns
+from orbcal.telemetry._columns import numbered_columns
+from orbcal.telemetry._streams import array_table, gyro_stream
 from orbcal.telemetry.dataset import Dataset, GyroStream, SensorSpec, StarHead, StarStream, Truth
 
 __all__ = ["unit_truth_values", "add_heads_truth", "unit_meta", "star_rows", "to_dataset"]

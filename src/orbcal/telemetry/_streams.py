@@ -19,14 +19,13 @@ import numpy as np
 
 from orbcal.attitude import sign_continuous
 from orbcal.errors import DatasetError
-from orbcal.telemetry._columns import HEAD, QUAT_COLUMNS, channel_valid_columns, gyro_layout, numbered_columns
+from orbcal.telemetry._columns import HEAD, QUAT_COLUMNS, channel_valid_columns, gyro_layout
 from orbcal.telemetry._tables import VALID, RawTable, format_value, stacked, valid_mask
 from orbcal.telemetry.dataset import GyroStream, StarStream
 
 __all__ = [
     "gyro_stream", "star_stream", "check_increasing", "check_overlap", "outside_gyro_record", "array_table",
     "STAR_NORM_TOL", "GYRO_EDGE_TOL_S", "check_increasing_per_head",
-    "numbered_columns",  # re-exported from orbcal.telemetry._columns (orbcal.sim.unit_heads imports it here)
 ]
 
 STAR_NORM_TOL = 1e-3
