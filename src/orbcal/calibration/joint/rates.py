@@ -26,7 +26,7 @@ from orbcal.calibration.joint.status import ACCEPTED, INIT
 from orbcal.estimation.robust import robust_sigma
 
 __all__ = ["moving_average", "shrink_insignificant", "shrink_from_cumulative", "filtered_rate", "jacobian_rates",
-           "gyro_jacobian_rates", "gyro_layout", "SHRINK_K", "WINDOW_S", "DETECT_S"]
+           "gyro_jacobian_rates", "gyro_layout", "jacobian_rates_pair", "SHRINK_K", "WINDOW_S", "DETECT_S"]
 
 SHRINK_K = 4.0
 WINDOW_S = 1.0
@@ -133,6 +133,15 @@ def shrink_from_cumulative(t_g, cum, *, window=WINDOW_S, detect=DETECT_S, k=SHRI
 
 
 @jit
+def _shrunk_value(cum, a, b, fa, fb, width, a2, b2, fa2, fb2, width2, thr2, c):
+    """Component ``c`` of the ``window`` mean shrunk by the ``detect`` mean (the windows of :func:`_window`)."""
+    w = _window_value(cum, a, b, fa, fb, width, c)
+    wd = _window_value(cum, a2, b2, fa2, fb2, width2, c)
+    d2 = wd * wd
+    return w * ((1.0 - thr2[c] / d2) if d2 > thr2[c] else 0.0)
+
+
+@jit
 def _mean_shrunk(t_g, cum, per_interval, window, detect, thr2, out):
     """``out[i] = w[i] max(0, 1 − thr2 / w_det[i]²)`` per component, ``w`` and ``w_det`` the
     ``window`` and ``detect`` means of :func:`_window_mean` at the same instants (its
@@ -143,10 +152,20 @@ def _mean_shrunk(t_g, cum, per_interval, window, detect, thr2, out):
         a, b, fa, fb, width = _window(t_g, tm, window, a, b)
         a2, b2, fa2, fb2, width2 = _window(t_g, tm, detect, a2, b2)
         for c in range(3):
-            w = _window_value(cum, a, b, fa, fb, width, c)
-            wd = _window_value(cum, a2, b2, fa2, fb2, width2, c)
-            d2 = wd * wd
-            out[i, c] = w * ((1.0 - thr2[c] / d2) if d2 > thr2[c] else 0.0)
+            out[i, c] = _shrunk_value(cum, a, b, fa, fb, width, a2, b2, fa2, fb2, width2, thr2, c)
+
+
+@jit
+def _mean_shrunk_pair(t_g, cum, cum2, window, detect, thr2, thr2_2, out, out2):
+    """:func:`_mean_shrunk` (per interval) of two cumulatives at once: the windows found once."""
+    a, b, a2, b2 = 0, 0, 0, 0
+    for i in range(out.shape[0]):
+        tm = 0.5 * (t_g[i + 1] + t_g[i])
+        a, b, fa, fb, width = _window(t_g, tm, window, a, b)
+        a2, b2, fa2, fb2, width2 = _window(t_g, tm, detect, a2, b2)
+        for c in range(3):
+            out[i, c] = _shrunk_value(cum, a, b, fa, fb, width, a2, b2, fa2, fb2, width2, thr2, c)
+            out2[i, c] = _shrunk_value(cum2, a, b, fa, fb, width, a2, b2, fa2, fb2, width2, thr2_2, c)
 
 
 @jit
@@ -177,6 +196,23 @@ def jacobian_rates(t_g, w_mid, t_s, prev):
                        prev.status == INIT, f)
     w_j, _ = shrink_insignificant(t_g, f)
     return w_j
+
+
+def jacobian_rates_pair(t_g, w_mid, t_s, prev, *, window=WINDOW_S, detect=DETECT_S, k=SHRINK_K):
+    """``(jacobian_rates(t_g, w_mid, t_s, prev), jacobian_rates(t_g, w_mid, t_s, None))``, the
+    second (``w_mid`` itself averaged and shrunk) in the same sweep over the windows: the same numbers."""
+    if prev is None:
+        w_j = jacobian_rates(t_g, w_mid, t_s, None)
+        return w_j, w_j
+    f = np.empty_like(prev.w_mid)
+    filtered_rate(t_g, prev.w_mid, t_s, np.flatnonzero(prev.status >= ACCEPTED), prev.resets, prev.status == INIT, f)
+    cum, cum2 = np.empty((t_g.size, 3)), np.empty((t_g.size, 3))
+    _cumulative(t_g, np.ascontiguousarray(f, dtype=float), True, cum)
+    _cumulative(t_g, np.ascontiguousarray(w_mid, dtype=float), True, cum2)
+    thr2, thr2_2 = (k * _window_noise(t_g, cum, detect)) ** 2, (k * _window_noise(t_g, cum2, detect)) ** 2
+    w_j, w_t = np.empty((t_g.size - 1, 3)), np.empty((t_g.size - 1, 3))
+    _mean_shrunk_pair(t_g, cum, cum2, float(window), float(detect), thr2, thr2_2, w_j, w_t)
+    return w_j, w_t
 
 
 def gyro_jacobian_rates(g, t_s, b, Minv, prev):

@@ -27,8 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul, quat_exp, quat_log, sign_continuous
+from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul, quat_exp, quat_log
 from orbcal.calibration.joint import _unit_kernels as _k
+from orbcal.calibration.joint import _unit_prep as _p
+from orbcal.calibration.joint import rates as _r
+from orbcal.calibration.joint._unit_prep import head_measurements, unique_rows
 from orbcal.calibration.joint.batch import Linearisation, PassOutputs, _jacobian_rates, accepted_span, pass_arrays
 from orbcal.calibration.joint.noise import remaining_rrw
 from orbcal.calibration.joint.parameters import PRIOR_SIGMA_B, PRIOR_SIGMA_M
@@ -38,7 +41,7 @@ from orbcal.errors import DatasetError
 from orbcal.estimation.robust import robust_sigma
 
 __all__ = ["UnitModel", "UnitPass", "unit_model", "is_plain_triad", "unit_parameter_names", "parity_information",
-           "run_pass", "unit_prior", "PRIOR_SIGMA_ALPHA", "PRIOR_SIGMA_TAU"]
+           "run_pass", "unit_prior", "head_measurements", "unique_rows", "PRIOR_SIGMA_ALPHA", "PRIOR_SIGMA_TAU"]
 
 PRIOR_SIGMA_ALPHA = 1e-2  # rad: each further head's alignment to the reference head, centred on the nominal
 PRIOR_SIGMA_TAU = 0.1  # s: the latency, centred on meta.json's star_latency_s
@@ -212,18 +215,6 @@ def _gauss_markov(meta, N):
     return (s, tau) if tau > 0 and np.any(s > 0) else (None, 0.0)
 
 
-def unique_rows(ok):
-    """``(patterns, index)``: the distinct rows of the bool array ``ok`` (n, N) and each row's
-    pattern (n,) (a bit code per row: ``np.unique(axis=0)`` sorts whole rows, 20x slower)."""
-    ok = np.asarray(ok, bool)
-    code = ok.astype(np.int64) @ (np.int64(1) << np.arange(ok.shape[1], dtype=np.int64))
-    if code.size and np.all(code == code[0]):
-        return ok[:1].copy(), np.zeros(code.size, np.int64)
-    vals, inv = np.unique(code, return_inverse=True)
-    patterns = ((vals[:, None] >> np.arange(ok.shape[1])) & 1).astype(bool)
-    return patterns, inv.ravel().astype(np.int64)
-
-
 def _head(heads_meta, h, ds):
     e = heads_meta.get(h, heads_meta.get(str(h)))
     if e is None:
@@ -311,20 +302,24 @@ def run_pass(um: UnitModel, b, M, alpha, tau, latency, prev, prior, gate, cov=Tr
     given_wj = w_j is not None or not cov  # without the covariance no Jacobian is used
     if w_j is None and not cov:
         w_j = w_mid
+    w_t = None  # the latency column's rate, when not w_j: jacobian_rates(t_g, w_mid, t_s, None)
     if not given_wj:
         lin = None if prev is None else Linearisation(prev.w_mid, prev.resets, prev.status)
-        w_j = _jacobian_rates(um.t_g, w_mid, t_s if prev is None or prev.t_s.size == t_s.size else prev.t_s, lin)
+        t_j = t_s if prev is None or prev.t_s.size == t_s.size else prev.t_s
+        if cov and latency and lin is not None:  # both rates in one sweep (the same numbers)
+            w_j, w_t = _r.jacobian_rates_pair(um.t_g, w_mid, t_j, lin)
+        else:
+            w_j = _jacobian_rates(um.t_g, w_mid, t_j, lin)
     q_SS, C, R = _head_frames(um, alpha)
-    q_meas = qmul(um.q_meas, qconj(q_SS[um.head]))
-    q_meas = np.ascontiguousarray(sign_continuous(q_meas))
+    q_meas = head_measurements(um, q_SS)
     # the latency column's rate: the gyro's own (averaged), not the filtered rate, whose star-noise
     # corrections at the very samples would correlate with their innovations (errors in variables);
-    # the kernel reads it only for that column (i_tau >= 0)
+    # the kernel reads it only for that column (i_tau >= 0); at the star instants as np.interp from
+    # the interval midpoints
     w_tau = np.zeros((t_s.size, 3))
     if cov and latency:
-        t_mid = 0.5 * (um.t_g[1:] + um.t_g[:-1])
-        w_t = w_j if given_wj or prev is None else _jacobian_rates(um.t_g, w_mid, t_s, None)  # the same without prev
-        w_tau = np.ascontiguousarray(np.column_stack([np.interp(t_s, t_mid, w_t[:, k]) for k in range(3)]))
+        w_t = w_j if w_t is None else w_t  # given, or no previous pass: the same without prev
+        _p.interp_midpoints(t_s, um.t_g, np.ascontiguousarray(w_t, float), w_tau)
     x0 = np.zeros(n)
     x0[3:3 + N] = -b
     x0[3 + N:3 + 4 * N] = (um.H - M).ravel()

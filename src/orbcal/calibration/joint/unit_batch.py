@@ -18,7 +18,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from orbcal.attitude.quaternion import qconj, qmul, quat_log, sign_continuous
+from orbcal.attitude.quaternion import quat_log
+from orbcal.calibration.joint import _unit_prep as _p
 from orbcal.calibration.joint.batch import screen_suspects
 from orbcal.calibration.joint.parameters import PRIOR_LIMITED, PRIOR_SIGMA_B, PRIOR_SIGMA_M, undetermined
 from orbcal.calibration.joint.status import ACCEPTED, INIT, REJECTED
@@ -26,6 +27,7 @@ from orbcal.calibration.joint.unit import (
     UnitPass,
     _combine,
     _head_frames,
+    head_measurements,
     parity_information,
     run_pass,
     unit_model,
@@ -84,16 +86,14 @@ def _screen(um, b, M, alpha, tau, latency, prior, k=10.0) -> Screen:
     beyond ``k`` robust σ are skipped, and samples before the start that disagree with it are lost."""
     res = run_pass(um, b, M, alpha, tau, latency, None, prior, np.inf, cov=False)
     idx, Pi = _chain(res)
-    q_SS = _head_frames(um, alpha)[0]
-    qm = sign_continuous(qmul(um.q_meas, qconj(q_SS[um.head])))
+    qm = head_measurements(um, _head_frames(um, alpha)[0])
     use = np.ones(um.t_s.size, np.int8)
     s_head, first = np.zeros((um.K, 3)), []
     for h in range(um.K):
         m = np.flatnonzero(um.head[idx] == h)
         if m.size < 4:
             continue
-        D = qmul(qconj(Pi[m[:-1]]), Pi[m[1:]])
-        r = quat_log(qmul(qconj(D), qmul(qconj(qm[idx[m[:-1]]]), qm[idx[m[1:]]])))
+        r = quat_log(_p.star_against_gyro(Pi, qm, m[:-1], m[1:], idx[m[:-1]], idx[m[1:]]))
         sus, s_head[h] = screen_suspects(r[1:] - r[:-1], um.star_sigma[h], m.size, k)
         use[idx[m[sus]]] = 0
         if (~sus).any():
@@ -102,8 +102,7 @@ def _screen(um, b, M, alpha, tau, latency, prior, k=10.0) -> Screen:
     m0 = int(np.searchsorted(idx, j0))
     lost = 0
     if m0 > 0:  # the samples before the start, against it through the gyro
-        G = qmul(qconj(Pi[:m0]), Pi[m0])
-        rr = quat_log(qmul(qconj(G), qmul(qconj(qm[idx[:m0]]), qm[j0])))
+        rr = quat_log(_p.star_against_gyro(Pi, qm, np.arange(m0), np.full(m0, m0), idx[:m0], np.full(m0, j0)))
         lost = int(np.sum(np.any(np.abs(rr) > k * s_head[um.head[idx[:m0]]], axis=1)))
     return Screen(use, j0, lost)
 
