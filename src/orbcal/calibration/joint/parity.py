@@ -303,13 +303,22 @@ def _pattern_sums(data, b, w_j, rate, inv, n_pat, Phi, Y):
             for a in range(3):
                 f[1 + a] = w_j[k, a]
         p = inv[k]
-        for a in range(4):
-            for c in range(4):
+        # f[0] = 1 (a product with it is exact: dropped) and Phi symmetric (f_a f_c = f_c f_a,
+        # the same sums): its upper triangle here, mirrored below
+        Phi[p, 0, 0] += 1.0
+        for a in range(1, 4):
+            Phi[p, 0, a] += f[a]
+            for c in range(a, 4):
                 Phi[p, a, c] += f[a] * f[c]
         for c in range(N):
             y = data[k, c] - b[c]
-            for a in range(4):
+            Y[p, c, 0] += y
+            for a in range(1, 4):
                 Y[p, c, a] += y * f[a]
+    for p in range(n_pat):
+        for a in range(1, 4):
+            for c in range(a):
+                Phi[p, a, c] = Phi[p, c, a]
 
 
 def parity_information(um, M, b, w_j):

@@ -132,7 +132,11 @@ def _coarse(um, every=COARSE_EVERY):
     or ``(None, None)`` when there are too few samples for a coarse pass to pay."""
     if um.t_s.size < COARSE_MIN_SAMPLES:
         return None, None
-    _, inst = np.unique(um.t_s, return_inverse=True)
+    t = um.t_s
+    if np.all(t[1:] >= t[:-1]):  # sorted: np.unique's inverse is the count of changes so far
+        inst = np.concatenate([[0], np.cumsum(t[1:] != t[:-1])])
+    else:
+        _, inst = np.unique(t, return_inverse=True)
     keep = np.flatnonzero(inst.ravel() % every == 0)
     return replace(um, t_s=um.t_s[keep], q_meas=um.q_meas[keep], head=um.head[keep]), keep
 
