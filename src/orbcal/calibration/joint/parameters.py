@@ -15,12 +15,19 @@ depends on rounding (a rotation about x carries a few 1e-9 of the prior's inform
 the y column, or none, as the BLAS and the CPU round it). The rule's ratio ``σ/σ₀`` is a
 continuous function of ``J`` that rounding moves by about 1e-9; what the data determine sits
 at ratios below 1e-2, what they do not near 1, orders of magnitude either side of 0.1.
+
+Between the Gauss-Newton passes of the unit batch an undetermined parameter's linearisation
+point is held at its prior mean (:func:`hold_undetermined`); its last step is still added to
+the reported value. Left to move, it drifted by a fifth of its prior σ in a pass far from the
+solution (the failed gyro's ``M[1,2]`` on ``redundant``: 0.2 in the first pass), and through
+the least-squares gain it moves the gain every determined parameter is seen through; the
+passes then contracted by only 0.1-0.5 each (``docs/batch.md``).
 """
 
 import numpy as np
 
 __all__ = ["PARAMETER_NAMES", "PRIOR_SIGMA_B", "PRIOR_SIGMA_M", "PRIOR_LIMITED", "prior_sigma", "undetermined",
-           "posterior_sigma"]
+           "posterior_sigma", "hold_undetermined"]
 
 PRIOR_SIGMA_B = 1e-2  # rad/s (≈ 2000 °/h): the bias prior, centred on 0
 PRIOR_SIGMA_M = 0.05  # per element of M, centred on the nominal C_GS
@@ -62,3 +69,13 @@ def posterior_sigma(J, sigma_prior):
     Jw = np.asarray(J, float) * np.outer(d, d)
     Cw = np.linalg.inv(np.eye(d.size) + 0.5 * (Jw + Jw.T))
     return d * np.sqrt(np.maximum(np.diag(Cw), 0.0))
+
+
+def hold_undetermined(p, p_prior, sigma, sigma_prior):
+    """The next pass's linearisation point: ``p`` with every parameter the rule marks
+    undetermined (:func:`undetermined` of ``sigma``) set back to its prior mean ``p_prior``
+    (all arrays of one shape, in the same units)."""
+    p = np.array(p, float)
+    weak = undetermined(sigma, sigma_prior)
+    p[weak] = np.asarray(p_prior, float)[weak]
+    return p

@@ -21,7 +21,13 @@ import numpy as np
 from orbcal.attitude.quaternion import quat_log
 from orbcal.calibration.joint import _unit_prep as _p
 from orbcal.calibration.joint.batch import screen_suspects
-from orbcal.calibration.joint.parameters import PRIOR_LIMITED, PRIOR_SIGMA_B, PRIOR_SIGMA_M, undetermined
+from orbcal.calibration.joint.parameters import (
+    PRIOR_LIMITED,
+    PRIOR_SIGMA_B,
+    PRIOR_SIGMA_M,
+    hold_undetermined,
+    undetermined,
+)
 from orbcal.calibration.joint.status import ACCEPTED, INIT, REJECTED
 from orbcal.calibration.joint.unit import (
     UnitPass,
@@ -152,6 +158,8 @@ def _gauss_newton(um, b, M, alpha, tau, estimate_latency, prior, gate, log, max_
     N, K = um.N, um.K
     coarse, keep = _coarse(um)
     use, j0 = (np.ones(um.t_s.size, np.int8), 0) if screen is None else screen[:2]
+    p_prior = _flat(np.zeros(N), um.H, np.zeros((K - 1, 3)), um.tau0, estimate_latency)
+    tau_in = tau
     converged = False
     for _ in range(max_iterations):
         if prev is None:  # the first pass: screened, and a loose gate (far from the solution)
@@ -168,14 +176,9 @@ def _gauss_newton(um, b, M, alpha, tau, estimate_latency, prior, gate, log, max_
             res = replace(res, dp=dp, cov=cov)
         dp = res.dp
         sig = np.sqrt(np.diag(res.cov))
-        b = b + dp[:N]
-        M = M + dp[N:4 * N].reshape(N, 3)
-        if K > 1:
-            alpha = alpha + dp[4 * N:4 * N + 3 * (K - 1)].reshape(K - 1, 3)
-        if estimate_latency:
-            tau = tau + dp[-1]
-        # converged on what the data determine: a parameter left to its prior (the one rule) follows
-        # the others slowly through its correlations and is reported as undetermined anyway
+        p = _flat(b, M, alpha, tau, estimate_latency) + dp
+        # converged on what the data determine: a parameter left to its prior (the one rule) is
+        # held at its prior mean between passes (below) and reported with its last step added
         det = ~undetermined(sig, prior)
         step = float(np.max((np.abs(dp) / sig)[det] if det.any() else np.abs(dp) / sig))
         log.append(step)
@@ -184,7 +187,21 @@ def _gauss_newton(um, b, M, alpha, tau, estimate_latency, prior, gate, log, max_
         if done:
             converged = True
             break
-    return b, M, alpha, tau, res, converged
+        # the next linearisation point: an undetermined parameter held at its prior mean, where it
+        # cannot move the least-squares gain the others are seen through (parameters.hold_undetermined)
+        b, M, alpha, tau = _unflat(hold_undetermined(p, p_prior, sig, prior), N, K, estimate_latency, tau_in)
+    return (*_unflat(p, N, K, estimate_latency, tau_in), res, converged)
+
+
+def _flat(b, M, alpha, tau, latency):
+    """``[b, vec M, vec α, (τ)]``: the parameters in the order of the filter's step."""
+    return np.concatenate([b, np.ravel(M), np.ravel(alpha), [tau] if latency else []])
+
+
+def _unflat(p, N, K, latency, tau):
+    """``(b, M, α, τ)`` of :func:`_flat`'s vector; without the latency τ is ``tau`` (not estimated)."""
+    return (p[:N], p[N:4 * N].reshape(N, 3), p[4 * N:4 * N + 3 * (K - 1)].reshape(K - 1, 3),
+            p[-1] if latency else tau)
 
 
 def _result(um, b, M, alpha, tau, res: UnitPass, prior, log, converged, latency, method, gate_nis, max_it,
