@@ -75,6 +75,35 @@ def _phi_rows_sg(v, out, ns, ng, i_s, i_g, dT, co):
 
 
 @jit
+def _theta_block(W, N, ns, ng, i_s, i_g, dT, Att, Atp, co, V):
+    """``V[0:3, 0:3] = Φ_θ W[0:3]ᵀ`` (nine independent sums, each in ``_phi_rows``' order) and
+    ``V[0:3, 3:]``, the δs and δg rows of ``Φ`` applied to ``W[0:3]``."""
+    for a in range(3):
+        v0, v1, v2 = W[a, 0], W[a, 1], W[a, 2]
+        t0 = Att[0, 0] * v0 + Att[0, 1] * v1 + Att[0, 2] * v2
+        t1 = Att[1, 0] * v0 + Att[1, 1] * v1 + Att[1, 2] * v2
+        t2 = Att[2, 0] * v0 + Att[2, 1] * v1 + Att[2, 2] * v2
+        for m in range(4 * N):
+            w = W[a, 3 + m]
+            t0 += Atp[0, m] * w
+            t1 += Atp[1, m] * w
+            t2 += Atp[2, m] * w
+        for i in range(ng):
+            w = co[2] * W[a, i_g + i]
+            t0 += Atp[0, i] * w
+            t1 += Atp[1, i] * w
+            t2 += Atp[2, i] * w
+        V[a, 0], V[a, 1], V[a, 2] = t0, t1, t2
+        for i in range(ns):
+            acc = W[a, i_s + i] + dT * W[a, 3 + i]
+            if ng > 0:
+                acc += co[1] * W[a, i_g + i]
+            V[a, 3 + i] = acc
+        for i in range(ng):
+            V[a, 3 + ns + i] = co[0] * W[a, i_g + i]
+
+
+@jit
 def add_bias_noise(P, N, i_v, i_s, G, q_vv, q_vs, q_ss, ch):
     """The noise of channel ``ch``'s bias state at ``i_v + ch`` whose integral drives ``s``
     (``i_s``, 0: none) and ``δθ = −G ∫``: ``Q_vv``, ``Q_vs``, ``Q_ss``, ``Q_θv = −G Q_vs``,
@@ -98,6 +127,28 @@ def add_bias_noise(P, N, i_v, i_s, G, q_vv, q_vs, q_ss, ch):
 
 
 @jit
+def _axpy_rows(W, r, P, k0, a, f, m, n):
+    """``W[r] += (f a[i]) P[k0 + i]`` for ``i < m``, one term after the other (the same sums
+    as a loop over ``i`` of row updates), four rows of ``P`` per sweep along ``W[r]``."""
+    i = 0
+    while i + 4 <= m:
+        a0, a1, a2, a3 = f * a[i], f * a[i + 1], f * a[i + 2], f * a[i + 3]
+        q = k0 + i
+        for c in range(n):
+            w = W[r, c] + a0 * P[q, c]
+            w = w + a1 * P[q + 1, c]
+            w = w + a2 * P[q + 2, c]
+            W[r, c] = w + a3 * P[q + 3, c]
+        i += 4
+    while i < m:
+        a0 = f * a[i]
+        q = k0 + i
+        for c in range(n):
+            W[r, c] += a0 * P[q, c]
+        i += 1
+
+
+@jit
 def predict(P, x, n, N, i_s, i_g, Att, Atp, Aq, dT, rrw2, gm_tau, gm_s2, G, W, V, rows, co):
     """``x ← Φ x``, ``P ← Φ P Φᵀ + Q``: only the rows/columns of δθ (and δs, δg) change.
 
@@ -118,14 +169,9 @@ def predict(P, x, n, N, i_s, i_g, Att, Atp, Aq, dT, rrw2, gm_tau, gm_s2, G, W, V
         a0, a1, a2 = Att[r, 0], Att[r, 1], Att[r, 2]
         for c in range(n):
             W[r, c] = a0 * P[0, c] + a1 * P[1, c] + a2 * P[2, c]
-        for m in range(npg):
-            a = Atp[r, m]
-            for c in range(n):
-                W[r, c] += a * P[3 + m, c]
-        for i in range(ng):
-            a = co[2] * Atp[r, i]
-            for c in range(n):
-                W[r, c] += a * P[i_g + i, c]
+        _axpy_rows(W, r, P, 3, Atp[r], 1.0, npg, n)
+        if ng > 0:
+            _axpy_rows(W, r, P, i_g, Atp[r], co[2], ng, n)
     for i in range(ns):
         for c in range(n):
             W[3 + i, c] = P[i_s + i, c] + dT * P[3 + i, c]
@@ -136,8 +182,7 @@ def predict(P, x, n, N, i_s, i_g, Att, Atp, Aq, dT, rrw2, gm_tau, gm_s2, G, W, V
         for c in range(n):
             W[3 + ns + i, c] = co[0] * P[i_g + i, c]
     # the changed block V = Φ_r P Φ_rᵀ = Φ_r Wᵀ: the δθ rows in full, the others by symmetry
-    for a in range(3):
-        _phi_rows(W[a], V[a], Att, Atp, N, ns, ng, i_s, i_g, dT, co)
+    _theta_block(W, N, ns, ng, i_s, i_g, dT, Att, Atp, co, V)
     for a in range(3, nr):
         for r in range(3):
             V[a, r] = V[r, a]
