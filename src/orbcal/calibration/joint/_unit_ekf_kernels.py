@@ -93,14 +93,16 @@ def _fold(dx, n, lay, q, b, M, alpha, lat, gs, phi):
 
 
 @jit
-def _flush(P, n, N, Att, Atp, Aq, dT, G, rrw2, lay, gm_tau, gm_sigma2, co, W, V, rows, nq, qp, qz, qw, Us, npat,
+def _flush(P, n, N, Att, Atp, Aq, dT, G, rrw2, lay, gm_tau, gm_s2, co, W, V, rows, nq, qp, qz, qw, Us, npat,
            idx, hv, x, L, q, b, M, alpha, lat, gs, phi):
     """The covariance over the accumulated interval (the accumulation restarts), then the queued
-    parity measurements as scalar updates, folded; returns whether the nominal changed."""
+    parity measurements as scalar updates, folded; returns whether the nominal changed.
+    ``gm_s2`` (N,) each channel's Gauss-Markov σ², ``co`` (N, 6) their steps (work)."""
     i_s, i_g = lay[4], lay[5]
     if dT > 0.0:
         if i_g > 0:
-            gm_coefficients(dT, gm_tau, gm_sigma2, co)
+            for c in range(N):
+                gm_coefficients(dT, gm_tau, gm_s2[c], co[c])
         predict(P, n, N, Att, Atp, Aq, dT, G, rrw2, i_s, i_g, co, W, V, rows)
         reset_transition(Att, Atp, Aq)
     if nq == 0:
@@ -148,7 +150,10 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
         (Ns, 4), head index, 0 = pre-screened out. q_SS_nom (K, 4), var_h (K, 3) rad².
     rrw2 : (N,) random-walk σ_u² of each channel's bias (rad²/s³).
     lay : int64 ``[N, K, i_α, i_τ (−1), i_s (0), i_g (0), D, n]``; fpar : float
-        ``[k2, rel2, τ₀, τ_GM, σ²_GM, gate, dt_cov, hist_dt]``.
+        ``[k2, rel2, τ₀, τ_GM, σ²_GM, gate, dt_cov, hist_dt, σ²_GM,1 … σ²_GM,N]``: the stationary
+        variance of each channel's Gauss-Markov bias (rad²/s², with ``i_g > 0``; 0: none on that
+        channel) in its last N entries (``unit_ekf`` passes them: ``UnitModel.gm_sigma``²), or
+        without them ``σ²_GM`` for every channel.
     b, M, alpha, lat, gs, P : in the prior, out the final nominal (``gs``: ĝ, ŝ, t₀, t₁ of s)
         and covariance (n, n).
     q_pred, q_post, nu_out, nis_out, status : per star sample (outputs); hist_t, hist : (H,),
@@ -159,8 +164,11 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
     n_hist, n_reinit : int
     """
     N, i_al, i_tau, i_s, i_g, D, n = lay[0], lay[2], lay[3], lay[4], lay[5], lay[6], lay[7]
-    k2, rel2, tau0, gm_tau, gm_sigma2, gate, dt_cov, hist_dt = (fpar[0], fpar[1], fpar[2], fpar[3], fpar[4],
-                                                                fpar[5], fpar[6], fpar[7])
+    k2, rel2, tau0, gm_tau, gate, dt_cov, hist_dt = fpar[0], fpar[1], fpar[2], fpar[3], fpar[5], fpar[6], fpar[7]
+    gm_s2 = np.full(N, fpar[4])
+    if fpar.shape[0] >= 8 + N:
+        for c in range(N):
+            gm_s2[c] = fpar[8 + c]
     incr = y.shape[0] == t_g.shape[0] - 1
     Ng, Ns, H, NP = t_g.shape[0], t_s.shape[0], hist_t.shape[0], masks.shape[0]
     for j in range(Ns):
@@ -188,7 +196,7 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
     W, V, rows = np.zeros((3 + 2 * N, n)), np.zeros((3 + 2 * N, 3 + 2 * N)), np.zeros(3 + 2 * N, np.int64)
     U3, Kg, dx, x, L = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros(n)
     idx, hv = np.zeros(5 * N, np.int64), np.zeros(5 * N)
-    Mw, pq, co = np.zeros((N, 3)), np.zeros((3, 4, 4)), np.zeros(6)
+    Mw, pq, co = np.zeros((N, 3)), np.zeros((3, 4, 4)), np.zeros((N, 6))
     qz, qw, qp = np.zeros((QUEUE, D)), np.zeros((QUEUE, 3)), np.zeros(QUEUE, np.int64)
     I3, z3 = np.eye(3), np.zeros(3)
     phi, nu, wc, we, wj, tmp, oW, oD, wt, w_last = (np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3),
@@ -291,12 +299,12 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
             if tc >= t_g[i + 1] and i < Ng - 2:
                 i += 1
             if (dT >= dt_cov or nq >= QUEUE) and tc < target:  # a long gap: propagate on the way
-                if _flush(P, n, N, Att, Atp, Aq, dT, Gs[p_last], rrw2, lay, gm_tau, gm_sigma2, co, W, V, rows, nq,
+                if _flush(P, n, N, Att, Atp, Aq, dT, Gs[p_last], rrw2, lay, gm_tau, gm_s2, co, W, V, rows, nq,
                           qp, qz, qw, Us, npat, idx, hv, x, L, q, b, M, alpha, lat, gs, phi):
                     ver += 1
                 dT, nq, p_pq = 0.0, 0, -1
         if dT > 0.0 or nq > 0:
-            if _flush(P, n, N, Att, Atp, Aq, dT, Gs[p_last], rrw2, lay, gm_tau, gm_sigma2, co, W, V, rows, nq,
+            if _flush(P, n, N, Att, Atp, Aq, dT, Gs[p_last], rrw2, lay, gm_tau, gm_s2, co, W, V, rows, nq,
                       qp, qz, qw, Us, npat, idx, hv, x, L, q, b, M, alpha, lat, gs, phi):
                 ver += 1
             dT, nq, p_pq = 0.0, 0, -1

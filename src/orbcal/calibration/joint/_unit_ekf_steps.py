@@ -133,7 +133,8 @@ def predict(P, n, N, Att, Atp, Aq, dT, G, rrw2, i_s, i_g, co, W, V, rows):
     """``P ← Φ P Φᵀ + Q`` over an accumulated interval (the error state is 0 here: folded).
 
     Only the rows/columns of δθ, δs and δg change: ``T = Φ_R P`` (``W``), ``Φ_R P Φ_Rᵀ`` (``V``).
-    ``co`` the Gauss-Markov step (``steps.gm_coefficients``) when ``i_g > 0``; ``rrw2`` (N) the
+    ``co`` (N, 6) each channel's Gauss-Markov step (``steps.gm_coefficients`` with its σ²; the
+    transition's ``e, ℓ, c`` are the same in every row) when ``i_g > 0``; ``rrw2`` (N) the
     channels' random walk; ``rows`` (3 + 2N) int work."""
     nr = 3
     for a in range(3):
@@ -146,7 +147,7 @@ def predict(P, n, N, Att, Atp, Aq, dT, G, rrw2, i_s, i_g, co, W, V, rows):
         for k in range(N):
             rows[nr] = i_g + k
             nr += 1
-    e, ell, cg = (co[0], co[1], co[2]) if i_g > 0 else (1.0, 0.0, 0.0)
+    e, ell, cg = (co[0, 0], co[0, 1], co[0, 2]) if i_g > 0 else (1.0, 0.0, 0.0)
     for c in range(n):  # P symmetric: its row c is its column c
         for a in range(nr):
             W[a, c] = _phi_row(a, P, c, N, Att, Atp, dT, i_s, i_g, e, ell, cg)
@@ -169,8 +170,8 @@ def predict(P, n, N, Att, Atp, Aq, dT, G, rrw2, i_s, i_g, co, W, V, rows):
         if rrw2[ch] > 0.0:
             q = rrw2[ch]
             add_bias_noise(P, N, 3, i_s, G, q * dT, q * dT * dT / 2.0, q * dT * dT * dT / 3.0, ch)
-        if i_g > 0 and co[3] > 0.0:
-            add_bias_noise(P, N, i_g, i_s, G, co[3], co[4], co[5], ch)
+        if i_g > 0 and co[ch, 3] > 0.0:
+            add_bias_noise(P, N, i_g, i_s, G, co[ch, 3], co[ch, 4], co[ch, 5], ch)
 
 
 @jit

@@ -33,7 +33,6 @@ from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul
 from orbcal.calibration.joint import _unit_ekf_kernels as _k
 from orbcal.calibration.joint.batch import accepted_span
 from orbcal.calibration.joint.ekf import JACOBIAN_REL_FLOOR, RATE_FLOOR, STAR_SIGMA_FLOOR, screen_star, store_settings
-from orbcal.calibration.joint.noise import gauss_markov_from_meta
 from orbcal.calibration.joint.parameters import PRIOR_LIMITED, PRIOR_SIGMA_B, PRIOR_SIGMA_M, undetermined
 from orbcal.calibration.joint.status import GATE_NIS, StarStatus
 from orbcal.calibration.joint.unit import unique_rows, unit_model, unit_parameter_names, unit_prior
@@ -43,7 +42,7 @@ from orbcal.calibration.result import CalibrationResult
 from orbcal.errors import DatasetError
 from orbcal.estimation.robust import robust_sigma
 
-__all__ = ["UnitKalmanFilter", "calibrate_unit_ekf", "JACOBIAN_WINDOW_S"]
+__all__ = ["UnitKalmanFilter", "calibrate_unit_ekf", "check_gauss_markov_meta", "JACOBIAN_WINDOW_S"]
 
 # s: the window of the Jacobian rate's magnitude and of the latency column's rate (the triad EKF: 1 s).
 # One pass meets each turn with M still unknown: the smoothed rate's error at a turn's corners times
@@ -93,6 +92,30 @@ def _detect_noise(t_g, cum, cover, arw, window):
     return out
 
 
+def check_gauss_markov_meta(meta, N):
+    """Raise a one-line :class:`DatasetError` naming the key unless ``meta.json``'s Gauss-Markov bias
+    (``gyro_bias_instability``: one number or N, ``gyro_bias_instability_tau_s``: one number) has
+    that shape; its values are checked by ``unit.unit_model``, which reads it (``UnitModel.gm_sigma``)."""
+    meta = meta or {}
+    for key, n_ok in (("gyro_bias_instability", (1, N)), ("gyro_bias_instability_tau_s", (1,))):
+        v = meta.get(key)
+        if v is None:
+            continue
+        try:
+            a = np.asarray(v, float)
+        except (TypeError, ValueError):
+            a = None
+        if a is None or a.ndim > 1 or a.size not in n_ok or (a.ndim == 1 and len(n_ok) == 1):
+            want = "one number" + (f" or a list of {N} (one per gyro)" if len(n_ok) > 1 else "")
+            got = v.tolist() if isinstance(v, np.ndarray) else v
+            raise DatasetError(f"meta.json: {key} must be {want}, got {got!r}")
+
+
+def _one_or_n(v):
+    """One number when every gyro's is the same (as the triad's diagnostics and ``crlb`` read it), else N."""
+    return float(v[0]) if np.all(v == v[0]) else v.tolist()
+
+
 def _nominal_gain(H, mask, w):
     Hc = H[mask] * w[mask, None]
     G = np.zeros((3, H.shape[0]))
@@ -120,6 +143,8 @@ class UnitKalmanFilter:
         if np.any(np.asarray(self.misalignment_process_noise, float) != 0.0):
             raise DatasetError("ekf: misalignment_process_noise is not modelled for a gyro unit (only the triad EKF "
                                "tracks a varying M)")
+        H = getattr(ds, "nominal_M", None)  # N as unit_model takes it
+        check_gauss_markov_meta(getattr(ds, "meta", None), np.shape(ds.C_GS if H is None else H)[0])
         um = unit_model(ds)
         if um.t_g.size < 3:
             raise DatasetError(f"{ds.source or 'dataset'}: fewer than 3 gyro samples")
@@ -182,7 +207,7 @@ class UnitKalmanFilter:
             if d > 0:
                 V0[p][m, :d] = np.linalg.svd(um.H[m] / sig_ch[m, None], full_matrices=True)[0][:, 3:]
         inp = dict(pat_int=pat_int, pat_row=pat_row, masks=np.ascontiguousarray(masks, np.int8), yW=yW, yD=yD, yT=yT,
-                   thr2=thr2, w=w, sig_ch=sig_ch, V0=V0, D=D, gm=gauss_markov_from_meta(getattr(ds, "meta", None)))
+                   thr2=thr2, w=w, sig_ch=sig_ch, V0=V0, D=D)
         if self.screen:  # the gyro's nominal angle in S for the pre-screen
             rate = y if incr else 0.5 * (y[1:] + y[:-1])
             w_S = np.einsum("kij,kj->ki", Gn[pat_int], rate)
@@ -207,26 +232,28 @@ class UnitKalmanFilter:
                                         gyro["arw_S"])
         return {**gyro, "var_h": np.ascontiguousarray(sig**2), "use": use}
 
-    def _layout(self, um, gm):
+    def _layout(self, um):
         N, K = um.N, um.K
+        gm = um.gauss_markov
         n_par = 4 * N + 3 * (K - 1) + (1 if self.estimate_latency else 0)
         rrw = um.rrw_walking  # beside a Gauss-Markov term only the rest walks (unit_model)
         i_tau = 3 + 4 * N + 3 * (K - 1) if self.estimate_latency else -1
-        has_s = gm is not None or bool(np.any(rrw > 0))
+        has_s = gm or bool(np.any(rrw > 0))
         i_s = 3 + n_par if has_s else 0
-        i_g = i_s + N if gm is not None else 0
-        n = 3 + n_par + (N if has_s else 0) + (N if gm is not None else 0)
+        i_g = i_s + N if gm else 0
+        n = 3 + n_par + (N if has_s else 0) + (N if gm else 0)
         return n_par, i_tau, i_s, i_g, n, rrw
 
     def _run(self, um, inp):
         N, K = um.N, um.K
-        gm = inp["gm"]
-        n_par, i_tau, i_s, i_g, n, rrw = self._layout(um, gm)
+        gm = um.gauss_markov  # a Gauss-Markov bias per channel: σ (N,), one τ (unit_model)
+        gm_s2 = np.ascontiguousarray(um.gm_sigma, float) ** 2 if gm else np.zeros(N)
+        n_par, i_tau, i_s, i_g, n, rrw = self._layout(um)
         prior = unit_prior(um, self.estimate_latency, self.prior_sigma_b, self.prior_sigma_M)
         P = np.zeros((n, n))
         P[3:3 + n_par, 3:3 + n_par] = np.diag(prior**2)
         if i_g:
-            P[i_g:i_g + N, i_g:i_g + N] = np.eye(N) * gm[0] ** 2  # stationary; s starts known (0)
+            P[i_g:i_g + N, i_g:i_g + N] = np.diag(gm_s2)  # stationary; s starts known (0)
         b, M = np.zeros(N), um.H.copy()
         alpha, lat, gs = np.zeros((max(K - 1, 1), 3)), np.array([um.tau0]), np.zeros(2 * N + 2)
         Ns = um.t_s.size
@@ -237,8 +264,8 @@ class UnitKalmanFilter:
         hist_t, hist = np.empty(H), np.empty((H, 8 * N))
         lay = np.array([N, K, 3 + 4 * N, i_tau, i_s, i_g, inp["D"], n], np.int64)
         gate = np.inf if self.gate_nis is None else float(self.gate_nis)
-        fpar = np.array([self.shrink_k**2, JACOBIAN_REL_FLOOR**2, um.tau0, gm[1] if gm else 1.0,
-                         gm[0] ** 2 if gm else 0.0, gate, float(self.cov_dt_max), float(self.history_dt)])
+        fpar = np.concatenate([[self.shrink_k**2, JACOBIAN_REL_FLOOR**2, um.tau0, float(um.gm_tau) if gm else 1.0,
+                                0.0, gate, float(self.cov_dt_max), float(self.history_dt)], gm_s2])  # σ² per channel
         n_hist, n_reinit = _k.run_unit_filter(
             um.t_g, um.data, inp["pat_int"], inp["pat_row"], inp["masks"], inp["yW"], inp["yD"], inp["yT"], inp["thr2"],
             inp["w"], um.arw**2, inp["sig_ch"], inp["V0"], um.t_s, um.q_meas, um.head, um.q_SS_nom, inp["var_h"],
@@ -307,8 +334,8 @@ class UnitKalmanFilter:
             "residual_rms_rad": np.sqrt(np.mean(nu**2, axis=0)).tolist() if acc.any() else [float("nan")] * 3,
             "noise": {"gyro_arw": um.arw.tolist(), "gyro_rrw": out["rrw"].tolist(),
                       "star_sigma": np.sqrt(inp["var_h"]).tolist(), "source": dict(um.noise_source),
-                      **({"gyro_bias_instability": inp["gm"][0], "gyro_bias_instability_tau_s": inp["gm"][1]}
-                         if inp["gm"] else {})},
+                      **({"gyro_bias_instability": _one_or_n(um.gm_sigma), "gyro_bias_instability_tau_s": um.gm_tau}
+                         if um.gauss_markov else {})},
             "passes": passes, "span_s": span, "undetermined": weak_names, "parameter_names": names,
             "parameter_covariance": cov.tolist(), "attitude_sigma_rad": np.sqrt(np.diag(P)[:3]).tolist(),
             "prior": {"sigma_b": float(prior[0]), "sigma_M": float(prior[N])},
