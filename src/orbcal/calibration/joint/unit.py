@@ -290,6 +290,15 @@ def _layout(um: UnitModel, latency):
     return n_par, i_tau, i_s, i_g, n
 
 
+def _padded(n, block=8):
+    """The kernel's state size: ``n`` padded to a multiple of ``block`` with states that stay zero.
+    Its loops along P's rows are vectorised in blocks of 8; a padding state's row and column of P
+    and its x stay exactly zero (no transition, noise or measurement touches them), so every other
+    number is the same, bit for bit, and a pass of the 31 states of ``redundant`` is ~10 % faster
+    (n = 32 against 31, ``_unit_steps.predict`` and ``update``)."""
+    return -(-n // block) * block
+
+
 def run_pass(um: UnitModel, b, M, alpha, tau, latency, prev, prior, gate, cov=True, w_j=None, screen=None):
     """One pass of the unit filter at ``(b, M, α, τ)``; ``prev`` the previous pass (its
     filtered rate gives the Jacobian rate) or None; ``screen`` ``(use (Ns,) int8, j0)``: the
@@ -320,25 +329,27 @@ def run_pass(um: UnitModel, b, M, alpha, tau, latency, prev, prior, gate, cov=Tr
     if cov and latency:
         w_t = w_j if w_t is None else w_t  # given, or no previous pass: the same without prev
         _p.interp_midpoints(t_s, um.t_g, np.ascontiguousarray(w_t, float), w_tau)
-    x0 = np.zeros(n)
+    n_k = _padded(n)
+    x0 = np.zeros(n_k)
     x0[3:3 + N] = -b
     x0[3 + N:3 + 4 * N] = (um.H - M).ravel()
     if um.K > 1:
         x0[3 + 4 * N:3 + 4 * N + 3 * (um.K - 1)] = -np.asarray(alpha).ravel()
     if latency:
         x0[i_tau] = -(tau - um.tau0)
-    P0 = np.zeros((n, n))
+    P0 = np.zeros((n_k, n_k))
     P0[3:3 + n_par, 3:3 + n_par] = np.diag(prior**2)
     gm_s2 = np.zeros(N) if um.gm_sigma is None else np.asarray(um.gm_sigma, float) ** 2
     if i_g:  # the Gauss-Markov term starts stationary
         P0[i_g:i_g + N, i_g:i_g + N] = np.diag(gm_s2)
     Ns = t_s.size
-    q_pred, q_post, resets, nu, S, nis, status, x, P = pass_arrays(Ns, n)
+    q_pred, q_post, resets, nu, S, nis, status, x, P = pass_arrays(Ns, n_k)
     use, j0 = (np.ones(Ns, np.int8), 0) if screen is None else screen
     n_re = _k.unit_pass(um.t_g, w_a, w_b, np.ascontiguousarray(w_j), um.pat, Gs, GQ, t_s, q_meas, um.head, R, C,
                         w_tau, use, int(j0), N, i_tau, i_s, i_g, um.rrw_walking**2, float(um.gm_tau), gm_s2,
-                        float(gate), bool(np.isfinite(gate)), cov, x0, P0, n, q_pred, q_post, resets, nu, S, nis,
+                        float(gate), bool(np.isfinite(gate)), cov, x0, P0, n_k, q_pred, q_post, resets, nu, S, nis,
                         status, x, P)
+    x, P = x[:n], P[:n, :n]
     span = accepted_span(t_s, status)
     J = np.zeros((n_par, n))
     J[:, 3:3 + n_par] = np.eye(n_par)
