@@ -127,7 +127,19 @@ WRONG = {  # a wrong shape of each key: (key, value from the scalar σ)
 def test_a_wrong_shape_is_a_one_line_dataset_error_naming_the_key(redundant, case):
     key, value = WRONG[case]
     ds = dataclasses.replace(redundant, meta={**redundant.meta, key: value(redundant.meta[KEY])})
-    for run in (calibrate_unit_ekf, lambda d: orbcal.calibrate(d, method="ekf")):
+    for run in (calibrate_unit_ekf, lambda d: orbcal.calibrate(d, method="ekf"), calibrate_batch):
         with pytest.raises(DatasetError, match=f"meta.json: {key} must be one number") as err:
+            run(ds)
+        assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("key", ["gyro_arw", "gyro_rrw"])
+@pytest.mark.parametrize("n", [3, 5])
+def test_a_wrong_count_of_per_gyro_noise_levels_is_a_one_line_dataset_error(redundant, key, n):
+    """Through the Python API (the file reader checks the count itself): the batch and the EKF both say which key."""
+    spec = dataclasses.replace(redundant.spec, **{key: np.full(n, 1e-6)})
+    ds = dataclasses.replace(redundant, spec=spec)
+    for run in (calibrate_unit_ekf, calibrate_batch):
+        with pytest.raises(DatasetError, match=f"{key} must be one number or a list of 4") as err:
             run(ds)
         assert "\n" not in str(err.value)

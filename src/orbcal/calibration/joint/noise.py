@@ -28,7 +28,8 @@ from orbcal.calibration.joint.status import REJECTED
 from orbcal.errors import DatasetError
 from orbcal.estimation.robust import robust_sigma as _robust_sigma
 
-__all__ = ["SensorNoise", "sensor_noise", "gauss_markov_from_meta", "remaining_rrw", "arw_from_gyro",
+__all__ = ["SensorNoise", "sensor_noise", "gauss_markov_from_meta", "per_channel", "check_gauss_markov_meta",
+           "gauss_markov_per_gyro", "remaining_rrw", "arw_from_gyro",
            "star_sigma_from_star", "star_sigma_from_residuals",
            "rrw_from_residuals"]
 
@@ -79,6 +80,57 @@ def gauss_markov_from_meta(meta):
         raise DatasetError(f"meta.json: gyro_bias_instability ({s}) and gyro_bias_instability_tau_s ({tau}) "
                            "must be finite and >= 0")
     return (s, tau) if s > 0 and tau > 0 else None
+
+
+def per_channel(v, N, name):
+    """``v`` (one number or N, >= 0) as an (N,) array, None for None; else a one-line DatasetError naming ``name``."""
+    if v is None:
+        return None
+    try:
+        a = np.asarray(v, float)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.ndim > 1 or (a.ndim == 1 and a.size != N):
+        got = v.tolist() if isinstance(v, np.ndarray) else v
+        raise DatasetError(f"{name} must be one number or a list of {N} (one per gyro), got {got!r}")
+    a = np.broadcast_to(a, (N,)).copy()
+    if not np.all(np.isfinite(a)) or np.any(a < 0):
+        raise DatasetError(f"{name} must be >= 0 per gyro, got {a}")
+    return a
+
+
+def check_gauss_markov_meta(meta, N):
+    """Raise a one-line :class:`DatasetError` naming the key unless ``meta.json``'s Gauss-Markov bias
+    (``gyro_bias_instability``: one number or N, ``gyro_bias_instability_tau_s``: one number) has
+    that shape; its values are checked by ``gauss_markov_per_gyro``, which reads it (``UnitModel.gm_sigma``)."""
+    meta = meta or {}
+    for key, n_ok in (("gyro_bias_instability", (1, N)), ("gyro_bias_instability_tau_s", (1,))):
+        v = meta.get(key)
+        if v is None:
+            continue
+        try:
+            a = np.asarray(v, float)
+        except (TypeError, ValueError):
+            a = None
+        if a is None or a.ndim > 1 or a.size not in n_ok or (a.ndim == 1 and len(n_ok) == 1):
+            want = "one number" + (f" or a list of {N} (one per gyro)" if len(n_ok) > 1 else "")
+            got = v.tolist() if isinstance(v, np.ndarray) else v
+            raise DatasetError(f"meta.json: {key} must be {want}, got {got!r}")
+
+
+def gauss_markov_per_gyro(meta, N):
+    """``(σ (N,) rad/s, τ_c s)`` of a Gauss-Markov bias stated in ``meta.json``
+    (``gyro_bias_instability``: one value or N, ``gyro_bias_instability_tau_s``), else ``(None, 0)``."""
+    meta = meta or {}
+    check_gauss_markov_meta(meta, N)
+    s, tau = meta.get("gyro_bias_instability"), meta.get("gyro_bias_instability_tau_s")
+    if s is None or tau is None:
+        return None, 0.0
+    s = per_channel(s, N, "gyro_bias_instability")
+    tau = float(tau)
+    if not np.isfinite(tau) or tau < 0:
+        raise DatasetError(f"meta.json: gyro_bias_instability_tau_s must be finite and >= 0, got {tau}")
+    return (s, tau) if tau > 0 and np.any(s > 0) else (None, 0.0)
 
 
 def remaining_rrw(rrw, gm_sigma, gm_tau):

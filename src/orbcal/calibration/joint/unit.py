@@ -30,6 +30,7 @@ import numpy as np
 from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul, quat_exp, quat_log
 from orbcal.calibration.joint import _unit_kernels as _k
 from orbcal.calibration.joint import _unit_prep as _p
+from orbcal.calibration.joint import noise as _n
 from orbcal.calibration.joint import rates as _r
 from orbcal.calibration.joint._unit_prep import head_measurements, unique_rows
 from orbcal.calibration.joint.batch import Linearisation, PassOutputs, _jacobian_rates, accepted_span, pass_arrays
@@ -131,15 +132,6 @@ class UnitModel:
         return len(self.head_ids)
 
 
-def _per_channel(v, N, name):
-    if v is None:
-        return None
-    a = np.broadcast_to(np.asarray(v, float), (N,)).copy()
-    if not np.all(np.isfinite(a)) or np.any(a < 0):
-        raise DatasetError(f"{name} must be >= 0 per gyro, got {a}")
-    return a
-
-
 def unit_model(ds) -> UnitModel:
     """The :class:`UnitModel` of a dataset (noise stated, or estimated from the data)."""
     g = ds.gyro
@@ -156,7 +148,7 @@ def unit_model(ds) -> UnitModel:
     t_g = np.ascontiguousarray(t_g, float)
     data = np.ascontiguousarray(np.where(ok, data, 0.0), float)
     source = {}
-    arw = _per_channel(ds.spec.gyro_arw, N, "gyro_arw")
+    arw = _n.per_channel(ds.spec.gyro_arw, N, "gyro_arw")
     dt = float(np.median(np.diff(t_g)))
     if arw is None:
         arw = np.empty(N)
@@ -168,10 +160,10 @@ def unit_model(ds) -> UnitModel:
         source["gyro_arw"] = "estimated"
     else:
         source["gyro_arw"] = "spec"
-    rrw = _per_channel(ds.spec.gyro_rrw, N, "gyro_rrw")
+    rrw = _n.per_channel(ds.spec.gyro_rrw, N, "gyro_rrw")
     source["gyro_rrw"] = "spec" if rrw is not None else "assumed 0"
     rrw = np.zeros(N) if rrw is None else rrw
-    gm_sigma, gm_tau = _gauss_markov(getattr(ds, "meta", None), N)
+    gm_sigma, gm_tau = _n.gauss_markov_per_gyro(getattr(ds, "meta", None), N)
     walk = None
     if gm_sigma is not None:  # the stated RRW holds the GM's short-term equivalent 2σ²/τ: only the rest walks
         walk = np.array([remaining_rrw(rrw[i], gm_sigma[i], gm_tau) if gm_sigma[i] > 0 else rrw[i] for i in range(N)])
@@ -199,20 +191,6 @@ def unit_model(ds) -> UnitModel:
                      np.ascontiguousarray(star.q_IS, float), head, ids, np.array(q_nom), np.array(sig),
                      float(getattr(ds, "star_latency_s", 0.0) or 0.0), pat, patterns,
                      source, gm_sigma, gm_tau, unique_rows(ok), walk)
-
-
-def _gauss_markov(meta, N):
-    """``(σ (N,) rad/s, τ_c s)`` of a Gauss-Markov bias stated in ``meta.json``
-    (``gyro_bias_instability``: one value or N, ``gyro_bias_instability_tau_s``), else ``(None, 0)``."""
-    meta = meta or {}
-    s, tau = meta.get("gyro_bias_instability"), meta.get("gyro_bias_instability_tau_s")
-    if s is None or tau is None:
-        return None, 0.0
-    s = _per_channel(s, N, "gyro_bias_instability")
-    tau = float(tau)
-    if not np.isfinite(tau) or tau < 0:
-        raise DatasetError(f"meta.json: gyro_bias_instability_tau_s must be finite and >= 0, got {tau}")
-    return (s, tau) if tau > 0 and np.any(s > 0) else (None, 0.0)
 
 
 def _head(heads_meta, h, ds):

@@ -33,6 +33,7 @@ from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul
 from orbcal.calibration.joint import _unit_ekf_kernels as _k
 from orbcal.calibration.joint.batch import accepted_span
 from orbcal.calibration.joint.ekf import JACOBIAN_REL_FLOOR, RATE_FLOOR, STAR_SIGMA_FLOOR, screen_star, store_settings
+from orbcal.calibration.joint.noise import check_gauss_markov_meta
 from orbcal.calibration.joint.parameters import PRIOR_LIMITED, PRIOR_SIGMA_B, PRIOR_SIGMA_M, undetermined
 from orbcal.calibration.joint.status import GATE_NIS, StarStatus
 from orbcal.calibration.joint.unit import unique_rows, unit_model, unit_parameter_names, unit_prior
@@ -92,25 +93,6 @@ def _detect_noise(t_g, cum, cover, arw, window):
     return out
 
 
-def check_gauss_markov_meta(meta, N):
-    """Raise a one-line :class:`DatasetError` naming the key unless ``meta.json``'s Gauss-Markov bias
-    (``gyro_bias_instability``: one number or N, ``gyro_bias_instability_tau_s``: one number) has
-    that shape; its values are checked by ``unit.unit_model``, which reads it (``UnitModel.gm_sigma``)."""
-    meta = meta or {}
-    for key, n_ok in (("gyro_bias_instability", (1, N)), ("gyro_bias_instability_tau_s", (1,))):
-        v = meta.get(key)
-        if v is None:
-            continue
-        try:
-            a = np.asarray(v, float)
-        except (TypeError, ValueError):
-            a = None
-        if a is None or a.ndim > 1 or a.size not in n_ok or (a.ndim == 1 and len(n_ok) == 1):
-            want = "one number" + (f" or a list of {N} (one per gyro)" if len(n_ok) > 1 else "")
-            got = v.tolist() if isinstance(v, np.ndarray) else v
-            raise DatasetError(f"meta.json: {key} must be {want}, got {got!r}")
-
-
 def _one_or_n(v):
     """One number when every gyro's is the same (as the triad's diagnostics and ``crlb`` read it), else N."""
     return float(v[0]) if np.all(v == v[0]) else v.tolist()
@@ -143,9 +125,7 @@ class UnitKalmanFilter:
         if np.any(np.asarray(self.misalignment_process_noise, float) != 0.0):
             raise DatasetError("ekf: misalignment_process_noise is not modelled for a gyro unit (only the triad EKF "
                                "tracks a varying M)")
-        H = getattr(ds, "nominal_M", None)  # N as unit_model takes it
-        check_gauss_markov_meta(getattr(ds, "meta", None), np.shape(ds.C_GS if H is None else H)[0])
-        um = unit_model(ds)
+        um = unit_model(ds)  # checks the Gauss-Markov keys' shape (check_gauss_markov_meta)
         if um.t_g.size < 3:
             raise DatasetError(f"{ds.source or 'dataset'}: fewer than 3 gyro samples")
         gyro = self._inputs(ds, um)
