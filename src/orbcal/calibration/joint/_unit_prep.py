@@ -4,8 +4,7 @@
 Each is the arithmetic of the vectorised numpy code it replaces, in the same order, so that the
 numbers are the same bit for bit: the star samples taken to the reference head's frame with
 continuous signs (``sign_continuous(qmul(q_meas, qconj(q_SS[head])))``), the pre-screen's
-star-against-gyro rotations (chains of ``qmul``/``qconj``), ``np.interp`` of an interval-midpoint
-series and the channel-pattern code of :func:`~orbcal.calibration.joint.unit.unique_rows`.
+star-against-gyro rotations (chains of ``qmul``/``qconj``) and the channel-pattern code of :func:`~orbcal.calibration.joint.unit.unique_rows`.
 """
 
 import numpy as np
@@ -14,7 +13,7 @@ from orbcal._jit import jit
 from orbcal.attitude.kernels import qconj_into, qmul_into
 
 __all__ = ["head_measurements", "star_against_gyro", "unique_rows", "head_measurements_into", "star_against_gyro_into",
-           "interp_midpoints", "row_codes"]
+           "row_codes"]
 
 
 @jit
@@ -54,60 +53,6 @@ def star_against_gyro_into(Pi, qm, ia, ib, ja, jb, out):
         qmul_into(c, qm[jb[t]], E)
         qconj_into(D, c)
         qmul_into(c, E, out[t])
-
-
-@jit
-def _bracket(t_g, x, j):
-    """The midpoint interval of ``x``: the largest ``j`` with ``t_mid[j] <= x`` (``t_mid`` the
-    midpoints of ``t_g``), −1 below the first; ``j`` a guess (the previous answer)."""
-    m = t_g.shape[0] - 1
-    if j < 0 or j >= m or 0.5 * (t_g[j + 1] + t_g[j]) > x:
-        j = -1
-        lo, hi = 0, m  # invariant: t_mid[lo - 1] <= x < t_mid[hi] (with the ends open)
-        while lo < hi:
-            mid = (lo + hi) // 2
-            if 0.5 * (t_g[mid + 1] + t_g[mid]) <= x:
-                lo = mid + 1
-            else:
-                hi = mid
-        return lo - 1
-    while j + 1 < m and 0.5 * (t_g[j + 2] + t_g[j + 1]) <= x:
-        j += 1
-    return j
-
-
-@jit
-def interp_midpoints(x, t_g, fp, out):
-    """``out[:, k] = np.interp(x, t_mid, fp[:, k])`` for k < 3, ``t_mid = 0.5 (t_g[1:] + t_g[:-1])``
-    (strictly increasing), ``fp`` (Ng−1, 3): numpy's arithmetic (ends held, the value at a node
-    itself, ``slope (x − x_j) + f_j`` else, from the other end when that is NaN)."""
-    m = fp.shape[0]
-    j = 0
-    for i in range(x.shape[0]):
-        xv = x[i]
-        if xv != xv:
-            for k in range(3):
-                out[i, k] = xv
-            continue
-        j = _bracket(t_g, xv, j)
-        if j < 0:
-            for k in range(3):
-                out[i, k] = fp[0, k]
-            continue
-        xj = 0.5 * (t_g[j + 1] + t_g[j])
-        if j >= m - 1 or xj == xv:
-            for k in range(3):
-                out[i, k] = fp[j, k]
-            continue
-        xj1 = 0.5 * (t_g[j + 2] + t_g[j + 1])
-        for k in range(3):
-            slope = (fp[j + 1, k] - fp[j, k]) / (xj1 - xj)
-            r = slope * (xv - xj) + fp[j, k]
-            if r != r:
-                r = slope * (xv - xj1) + fp[j + 1, k]
-                if r != r and fp[j, k] == fp[j + 1, k]:
-                    r = fp[j, k]
-            out[i, k] = r
 
 
 @jit

@@ -29,7 +29,6 @@ import numpy as np
 
 from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul, quat_exp, quat_log
 from orbcal.calibration.joint import _unit_kernels as _k
-from orbcal.calibration.joint import _unit_prep as _p
 from orbcal.calibration.joint import noise as _n
 from orbcal.calibration.joint import rates as _r
 from orbcal.calibration.joint._unit_prep import head_measurements, unique_rows
@@ -306,7 +305,8 @@ def run_pass(um: UnitModel, b, M, alpha, tau, latency, prev, prior, gate, cov=Tr
     w_tau = np.zeros((t_s.size, 3))
     if cov and latency:
         w_t = w_j if w_t is None else w_t  # given, or no previous pass: the same without prev
-        _p.interp_midpoints(t_s, um.t_g, np.ascontiguousarray(w_t, float), w_tau)
+        t_mid = 0.5 * (um.t_g[1:] + um.t_g[:-1])
+        _r._interp3(t_s, t_mid, np.ascontiguousarray(w_t, float), w_tau)
     n_k = _padded(n)
     x0 = np.zeros(n_k)
     x0[3:3 + N] = -b
