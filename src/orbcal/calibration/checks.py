@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from orbcal.attitude.quaternion import qconj, qmul, quat_log
+from orbcal.calibration import _checks_fit as _f
+from orbcal.calibration._checks_fit import MAX_GRID, MAX_LAG_S, MAX_SPANS  # noqa: F401 (the limits, as before)
 from orbcal.errors import DatasetError
 from orbcal.telemetry.dataset import Dataset
 
@@ -37,9 +39,6 @@ __all__ = ["ConventionError", "Finding", "ConventionCheck", "check_conventions",
            "gyro_angle", "UNIT_FACTORS"]
 
 SPAN_S = 5.0  # length (s) of the spans the rotations are compared over
-MAX_SPANS = 40_000  # spans used at most (evenly thinned beyond)
-MAX_LAG_S = 5.0  # the time offsets searched
-MAX_GRID = 100_000  # star intervals used at most for the coarse (magnitude) offset
 TIME_OFFSET_LIMIT_S = 0.1  # a larger offset between the streams is named
 SCALE_LIMIT = 0.1  # |s − 1| beyond this is no scale-factor error but a unit mistake
 MOUNTING_LIMIT_RAD = np.deg2rad(3.0)  # a larger rotation from the nominal mounting is named
@@ -121,162 +120,6 @@ def gyro_angle(ds: Dataset):
     return t, cum
 
 
-def _interp3(t, t_src, y_T):
-    """``y`` at ``t`` by linear interpolation; ``y_T`` is ``y`` (N, 3) stored by columns (3, N),
-    contiguous, so that ``np.interp`` copies nothing (a week of 10 Hz gyro is 6 M rows)."""
-    t = np.clip(t, t_src[0], t_src[-1])
-    k = np.clip(np.searchsorted(t_src, t, side="right") - 1, 0, t_src.size - 2)  # O(m log n), not O(n)
-    w = (t - t_src[k]) / (t_src[k + 1] - t_src[k])
-    return np.column_stack([y_T[c, k] + w * (y_T[c, k + 1] - y_T[c, k]) for c in range(3)])
-
-
-def _spans(t_s, t_g, span_s):
-    """Index pairs ``(i, j)`` of star samples about ``span_s`` apart, inside the gyro
-    coverage and without a gap."""
-    inside = np.flatnonzero((t_s >= t_g[0]) & (t_s <= t_g[-1]))
-    if inside.size < 3:
-        return np.empty(0, int), np.empty(0, int)
-    dt = float(np.median(np.diff(t_s[inside])))
-    step = max(1, int(round(span_s / dt)))
-    idx = inside[::step]
-    i, j = idx[:-1], idx[1:]
-    keep = (t_s[j] - t_s[i]) <= 1.5 * step * dt
-    i, j = i[keep], j[keep]
-    if i.size > MAX_SPANS:
-        sel = np.linspace(0, i.size - 1, MAX_SPANS).astype(int)
-        i, j = i[sel], j[sel]
-    return i, j
-
-
-def _readings(q):
-    """The quaternion readings tried: as given, scalar-last, conjugated, both."""
-    last = np.roll(q, 1, axis=1)  # [q1, q2, q3, q0] read as scalar-first → true [q0, q1, q2, q3]
-    return {"as given": q, "scalar-last": last, "conjugated (q_SI)": qconj(q),
-            "scalar-last and conjugated": qconj(last)}
-
-
-def _magnitude_lag(t_s, q, t_g, cum):
-    """Lag (s) that best aligns the star rate magnitude with the gyro's (the star tags late
-    by the lag), from the cross-correlation on a uniform grid, with parabolic refinement."""
-    h = float(np.median(np.diff(t_s)))
-    th = quat_log(qmul(qconj(q[:-1]), q[1:]))
-    dts = np.diff(t_s)
-    ok = dts <= 1.5 * h
-    t_mid = 0.5 * (t_s[1:] + t_s[:-1])[ok]
-    m_star = np.linalg.norm(th[ok], axis=1) / dts[ok]
-    lo, hi = max(t_g[0], t_mid[0]) + MAX_LAG_S, min(t_g[-1], t_mid[-1]) - MAX_LAG_S
-    if hi - lo < 20.0 * MAX_LAG_S:
-        return None
-    grid = np.arange(lo, hi, h)
-    if grid.size > MAX_GRID:  # a long record: the first MAX_GRID samples suffice for a coarse lag
-        grid = grid[:MAX_GRID]
-    near = np.abs(t_mid[np.clip(np.searchsorted(t_mid, grid), 0, t_mid.size - 1)] - grid) <= 2 * h
-    s = np.where(near, np.interp(grid, t_mid, m_star), np.nan)
-    L = int(MAX_LAG_S / h)
-    lags = np.arange(-L, L + 1)
-    # the gyro's magnitude once, on the grid extended by the lags; each lag is a slice of it
-    ext = grid[0] + h * np.arange(-L, grid.size + L)
-    g_ext = np.linalg.norm(_interp3(ext + 0.5 * h, t_g, cum) - _interp3(ext - 0.5 * h, t_g, cum), axis=1) / h
-    m = np.isfinite(s)
-    s0 = s[m] - np.mean(s[m])
-    corr = np.full(lags.size, -np.inf)
-    for n, lag in enumerate(lags):
-        g = g_ext[L - lag:L - lag + grid.size][m]  # star at t shows the gyro at t − lag
-        gm = g - np.mean(g)
-        den = np.sqrt(np.sum(s0**2) * np.sum(gm**2))
-        corr[n] = np.sum(s0 * gm) / den if den > 0 else -np.inf
-    k = int(np.argmax(corr))
-    if not np.isfinite(corr[k]) or corr[k] < 0.5:
-        return None
-    frac = 0.0
-    if 0 < k < lags.size - 1:
-        c0, c1, c2 = corr[k - 1], corr[k], corr[k + 1]
-        den = c0 - 2 * c1 + c2
-        frac = 0.5 * (c0 - c2) / den if den < 0 else 0.0
-    return float((lags[k] + frac) * h)
-
-
-def _rate_at(t, t_g, cum, half=0.25):
-    """Gyro rate (rad/s, G) at ``t``, averaged over ``±half`` s, from the integrated angle."""
-    return (_interp3(t + half, t_g, cum) - _interp3(t - half, t_g, cum)) / (2.0 * half)
-
-
-@dataclass(frozen=True)
-class _Fit:
-    A: np.ndarray  # (3, 3): Θ_G ≈ A θ_S + b Δt + δ Δω_G
-    b: np.ndarray  # (3,)
-    delta: float  # s, how much later the star tags are than this fit assumed
-    delta_sigma: float
-    ratio: float  # RMS residual / RMS Θ_G
-
-
-def _fit(Theta_G, theta_S, dt, d_omega=None):
-    """Least squares ``Θ_G ≈ A θ_S + b Δt (+ δ Δω_G)`` over all spans and axes at once."""
-    K = theta_S.shape[0]
-    if d_omega is None:  # the three axes share the regressors: one K x 4 solve
-        X = np.column_stack([theta_S, dt])
-        coef, *_ = np.linalg.lstsq(X, Theta_G, rcond=None)
-        res = Theta_G - X @ coef
-        ratio = float(np.sqrt(np.mean(res**2)) / max(np.sqrt(np.mean(Theta_G**2)), 1e-300))
-        return _Fit(coef[:3].T, coef[3], 0.0, float("inf"), ratio)
-    n = 13
-    D = np.zeros((3 * K, n))
-    for r in range(3):
-        D[r::3, 3 * r:3 * r + 3] = theta_S
-        D[r::3, 9 + r] = dt
-        D[r::3, 12] = d_omega[:, r]
-    y = Theta_G.ravel()
-    coef, *_ = np.linalg.lstsq(D, y, rcond=None)
-    res = y - D @ coef
-    ratio = float(np.sqrt(np.mean(res**2)) / max(np.sqrt(np.mean(y**2)), 1e-300))
-    delta, delta_sigma = 0.0, float("inf")
-    s2 = float(res @ res) / max(res.size - n, 1)
-    try:
-        cov = np.linalg.inv(D.T @ D) * s2
-        delta, delta_sigma = float(coef[12]), float(np.sqrt(max(cov[12, 12], 0.0)))
-    except np.linalg.LinAlgError:
-        pass
-    return _Fit(coef[:9].reshape(3, 3), coef[9:12], delta, delta_sigma, ratio)
-
-
-def _shifted(lag, t_s, i, j, t_g, cum, rates=False):
-    """Gyro rotations over the spans (and, with ``rates``, the rate change across them), with
-    the star times taken ``lag`` s earlier (their tags ``lag`` late)."""
-    ti, tj = t_s[i] - lag, t_s[j] - lag
-    Th = _interp3(tj, t_g, cum) - _interp3(ti, t_g, cum)
-    return Th, (_rate_at(tj, t_g, cum) - _rate_at(ti, t_g, cum)) if rates else None
-
-
-def _rss(lag, th, t_s, i, j, t_g, cum, dt):
-    Theta, _ = _shifted(lag, t_s, i, j, t_g, cum)
-    f = _fit(Theta, th, dt)
-    return f.ratio**2 * float(np.sum(Theta**2)), Theta.size - 12
-
-
-def _refine_lag(lag0, th, t_s, i, j, t_g, cum, dt, half_width=0.5):
-    """Least-squares offset (s) within ``lag0 ± half_width`` by golden section on the fit's
-    residual sum of squares, and its 1σ from the curvature (``σ² = s² / (½ RSS'')``)."""
-    a, b = lag0 - half_width, lag0 + half_width
-    g = 0.5 * (np.sqrt(5.0) - 1.0)
-    c, d = b - g * (b - a), a + g * (b - a)
-    fc, fd = (_rss(x, th, t_s, i, j, t_g, cum, dt)[0] for x in (c, d))
-    while b - a > 1e-4:
-        if fc < fd:
-            b, d, fd = d, c, fc
-            c = b - g * (b - a)
-            fc = _rss(c, th, t_s, i, j, t_g, cum, dt)[0]
-        else:
-            a, c, fc = c, d, fd
-            d = a + g * (b - a)
-            fd = _rss(d, th, t_s, i, j, t_g, cum, dt)[0]
-    lag = 0.5 * (a + b)
-    h = 0.05
-    (r0, dof), (rm, _), (rp, _) = (_rss(x, th, t_s, i, j, t_g, cum, dt) for x in (lag, lag - h, lag + h))
-    curv = (rp - 2.0 * r0 + rm) / h**2
-    sigma = float(np.sqrt(2.0 * (r0 / max(dof, 1)) / curv)) if curv > 0 else float("inf")
-    return float(lag), sigma
-
-
 def _nearest_rotation(A, C_SG):
     """``(scale, C)``: the mean singular value of ``A C_SG`` and its polar (orthogonal) factor."""
     U, sv, Vt = np.linalg.svd(A @ C_SG)
@@ -344,10 +187,10 @@ def check_conventions(ds: Dataset) -> ConventionCheck:
         unit_note = ("a gyro unit of single-axis gyros: checked on its least-squares three-axis rate in S and the "
                      "reference head's star samples")
     t_g, cum = gyro_angle(ds)
-    cum = np.ascontiguousarray(cum.T)  # by columns, for np.interp (see _interp3)
+    cum = np.ascontiguousarray(cum.T)  # by columns, for np.interp (see _checks_fit.interp_columns)
     t_s = np.asarray(ds.star.t, float)
     q = np.asarray(ds.star.q_IS, float)
-    i, j = _spans(t_s, t_g, SPAN_S)
+    i, j = _f.spans(t_s, t_g, SPAN_S)
     notes = [unit_note] if unit_note else []
     if i.size < 30:
         return ConventionCheck(notes=("conventions not checked: fewer than 30 star spans inside the gyro record",))
@@ -363,17 +206,17 @@ def check_conventions(ds: Dataset) -> ConventionCheck:
     three_axes = np.linalg.eigvalsh(theta_given[moving].T @ theta_given[moving] / moving.sum())[0] \
         >= 100.0 * 2.0 * float(np.max(sig)) ** 2
     # time offset, coarse: the magnitudes (blind to frames, units and quaternion readings)
-    lag = _magnitude_lag(t_s, q, t_g, cum)
+    lag = _f.magnitude_lag(t_s, q, t_g, cum)
     if lag is None:
         notes.append("time offset: the rate magnitudes do not correlate (too little rate change); from the fit only")
         lag = 0.0
     # quaternion reading: the fit's residual, and among the readings that fit about as well,
     # the one nearest the nominal mounting (a conjugate can pass for a reflected gyro)
-    Theta, d_omega = _shifted(lag, t_s, i, j, t_g, cum, rates=True)
+    Theta, d_omega = _f.shifted(lag, t_s, i, j, t_g, cum, rates=True)
     fits, thetas = {}, {}
-    for name, qq in _readings(q).items():
+    for name, qq in _f.readings(q).items():
         thetas[name] = theta_given if name == "as given" else quat_log(qmul(qconj(qq[i]), qq[j]))
-        fits[name] = _fit(Theta, thetas[name], dt[:, 0], d_omega)
+        fits[name] = _f.fit(Theta, thetas[name], dt[:, 0], d_omega)
     best_ratio = min(f.ratio for f in fits.values())
     close = [k for k in fits if fits[k].ratio <= 1.5 * best_ratio]
     if three_axes:
@@ -389,9 +232,9 @@ def check_conventions(ds: Dataset) -> ConventionCheck:
                                 f"{reading}: set {fix}"))
     # time offset, fine: least squares in the offset itself (the fit refitted at each trial)
     th = thetas[reading]
-    lag, lag_sigma = _refine_lag(lag, th, t_s, i, j, t_g, cum, dt[:, 0])
-    Theta, _ = _shifted(lag, t_s, i, j, t_g, cum)
-    fit = _fit(Theta, th, dt[:, 0])
+    lag, lag_sigma = _f.refine_lag(lag, th, t_s, i, j, t_g, cum, dt[:, 0])
+    Theta, _ = _f.shifted(lag, t_s, i, j, t_g, cum)
+    fit = _f.fit(Theta, th, dt[:, 0])
     if abs(lag) > TIME_OFFSET_LIMIT_S and abs(lag) > 5.0 * lag_sigma:
         findings.append(Finding("time_offset", f"{star_name}: the star time tags are {abs(lag):.3g} s "
                                 f"{'late' if lag > 0 else 'early'} against the gyro (± {lag_sigma:.2g} s, from the "

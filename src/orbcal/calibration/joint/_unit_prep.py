@@ -4,7 +4,8 @@
 Each is the arithmetic of the vectorised numpy code it replaces, in the same order, so that the
 numbers are the same bit for bit: the star samples taken to the reference head's frame with
 continuous signs (``sign_continuous(qmul(q_meas, qconj(q_SS[head])))``), the pre-screen's
-star-against-gyro rotations (chains of ``qmul``/``qconj``) and the channel-pattern code of :func:`~orbcal.calibration.joint.unit.unique_rows`.
+star-against-gyro rotations (chains of ``qmul``/``qconj``) and the channel-pattern code of
+:func:`~orbcal.calibration.joint.unit.unique_rows`.
 """
 
 import numpy as np
