@@ -54,7 +54,9 @@ JACOBIAN_WINDOW_S = 0.3
 
 def _channel_means(t_g, y, ok, incr, t_eval, window):
     """Each channel's mean rate over ``[t − w/2, t + w/2]`` (clipped) from its usable samples,
-    (len(t_eval), N); ``cum`` and ``cover`` (Ng, N) the channel's integral and covered time."""
+    (len(t_eval), N), ``t_eval`` one instant per interval; ``cum`` and ``cover`` (Ng, N) the
+    channel's integral and covered time. Where a channel live in the interval stops or starts
+    inside its window, every channel's mean is over the span they all cover (:func:`_common_span`)."""
     h = np.diff(t_g)[:, None]
     if incr:
         val, okk = y, ok
@@ -67,12 +69,36 @@ def _channel_means(t_g, y, ok, incr, t_eval, window):
     cover[1:] = np.cumsum(np.where(okk, h, 0.0), axis=0)
     lo = np.maximum(t_eval - 0.5 * window, t_g[0])
     hi = np.minimum(t_eval + 0.5 * window, t_g[-1])
+    if t_eval.size == okk.shape[0]:
+        lo, hi = _common_span(t_g, okk, lo, hi)
     out = np.zeros((t_eval.size, y.shape[1]))
     for c in range(y.shape[1]):
         width = np.interp(hi, t_g, cover[:, c]) - np.interp(lo, t_g, cover[:, c])
         d = np.interp(hi, t_g, cum[:, c]) - np.interp(lo, t_g, cum[:, c])
         out[:, c] = np.where(width > 1e-12, d / np.maximum(width, 1e-12), 0.0)
     return np.ascontiguousarray(out), cum, cover
+
+
+def _common_span(t_g, okk, lo, hi):
+    """``(lo, hi)`` of each interval's window cut to where every channel live in that interval
+    (``okk`` (Ng−1, N)) is covered: the end of a channel's last covered interval before ``hi``,
+    the start of its first after ``lo``. Without it, the window means of a channel that fails
+    inside a window would be over a shorter span than the others': in a changing rate the
+    least-squares rate of the means then has a component no axis turns about (measured: the
+    six-gyro unit failing at the end of a turn about y gave the z column of ``M`` from that turn,
+    wrong by 10σ)."""
+    lo, hi = lo.copy(), hi.copy()
+    for c in range(okk.shape[1]):
+        live = okk[:, c]
+        idx = np.flatnonzero(live)
+        if idx.size in (0, live.size):
+            continue
+        starts, ends = t_g[idx], t_g[idx + 1]
+        last = np.minimum(ends[np.maximum(np.searchsorted(starts, hi, side="left") - 1, 0)], hi)
+        first = np.maximum(starts[np.minimum(np.searchsorted(ends, lo, side="right"), idx.size - 1)], lo)
+        hi = np.where(live, np.minimum(hi, last), hi)
+        lo = np.where(live, np.maximum(lo, first), lo)
+    return lo, hi
 
 
 def _detect_noise(t_g, cum, cover, arw, window):
