@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from orbcal.attitude.quaternion import qconj, qmul, quat_exp
+from orbcal.calibration.joint import unit_ekf
 from orbcal.calibration.joint.unit import unit_model
 from orbcal.calibration.joint.unit_batch import fit_unit
 from orbcal.calibration.joint.unit_ekf import calibrate_unit_ekf
@@ -149,6 +150,10 @@ def committed():
         exec(compile(src, "unit_ekf_committed.py", "exec"), mod.__dict__)
     except (ImportError, AttributeError) as e:
         pytest.skip(f"the committed unit_ekf no longer imports ({e})")
+    # the window means as today (a channel failing inside a window: every mean over the span all cover,
+    # a deliberate change since, tests/calibration/test_unit_ekf_failure_in_a_turn.py): the comparison is
+    # of the noise stages alone
+    mod._channel_means = unit_ekf._channel_means
     return mod
 
 
