@@ -272,14 +272,15 @@ class UnitKalmanFilter:
         gate = np.inf if self.gate_nis is None else float(self.gate_nis)
         fpar = np.concatenate([[self.shrink_k**2, JACOBIAN_REL_FLOOR**2, um.tau0, float(um.gm_tau) if gm else 1.0,
                                 0.0, gate, float(self.cov_dt_max), float(self.history_dt)], gm_s2])  # σ² per channel
-        n_hist, n_reinit = _k.run_unit_filter(
+        n_hist, n_reinit, n_undone = _k.run_unit_filter(
             um.t_g, um.data, inp["pat_int"], inp["pat_row"], inp["masks"], inp["yW"], inp["yD"], inp["yT"], inp["thr2"],
             inp["w"], um.arw**2, inp["sig_ch"], inp["V0"], um.t_s, um.q_meas, um.head, um.q_SS_nom, inp["var_h"],
             inp["use"], np.ascontiguousarray(rrw**2), lay, fpar, b, M, alpha, lat, gs, P, q_pred, q_post, nu, nis,
             status, hist_t, hist)
         return dict(b=b, M=M, alpha=alpha[:K - 1], tau=float(lat[0]), gs=gs, P=0.5 * (P + P.T), q_pred=q_pred,
                     q_post=q_post, nu=nu, nis=nis, status=status, hist_t=hist_t[:n_hist], hist=hist[:n_hist],
-                    n_reinit=int(n_reinit), prior=prior, layout=(n_par, i_tau, i_s, i_g, n), rrw=rrw)
+                    n_reinit=int(n_reinit), n_undone=int(n_undone), prior=prior, layout=(n_par, i_tau, i_s, i_g, n),
+                    rrw=rrw)
 
     # the result ---------------------------------------------------------------------------
     def _result(self, um, inp, out, passes):
@@ -313,7 +314,7 @@ class UnitKalmanFilter:
         warnings += [w for w in (
             _w.rejected_samples("ekf", n_gate + n_screen,
                                 f"{n_screen} by the pre-screen, {n_gate} by the NIS gate {self.gate_nis}"),
-            _w.reinitialised("ekf", out["n_reinit"])) if w]
+            _w.reinitialised("ekf", out["n_reinit"], out["n_undone"])) if w]
         est = [k for k, v in um.noise_source.items() if v == "estimated"]
         if est:
             warnings.append(f"ekf: noise levels estimated from the data ({', '.join(est)})")
