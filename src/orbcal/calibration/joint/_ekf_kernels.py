@@ -51,22 +51,6 @@ HIST_WIDTH = 24  # b (3), vec M (9), σ_b (3), σ_M (9)
 
 
 @jit
-def _carry(P, b, gs, gm, dT, rrw2, qM2, Minv, GG, pq, W, U, gm_tau, gm_sigma2, xz, co):
-    """The parameters' covariance and the bias process (``ŝ``, ``ĝ``) carried over ``dT`` seconds
-    with no measurement, in one exact step; the attitude is restarted after it."""
-    if dT <= 0.0:
-        return
-    if gm:
-        e = math.exp(-dT / gm_tau)
-        ce = -math.expm1(-dT / gm_tau) * gm_tau
-        for k in range(3):
-            gs[3 + k] += dT * b[k] + ce * gs[k]
-            gs[k] *= e
-    flush(P, np.eye(3), np.zeros((3, 12)), np.zeros((3, 3)), dT, np.zeros(3), rrw2, qM2, Minv, GG, pq, W, U,
-          np.zeros(3), gm_tau, gm_sigma2, xz, co)
-
-
-@jit
 def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, use, R, arw, rrw, qM2, gate,
                dt_cov, hist_dt, b, M, P, q_pred, q_post, nu_out, nis_out, status, hist_t, hist, gm_tau, gm_sigma,
                gs):
@@ -95,10 +79,8 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
     b, M, P : ndarray (3,), (3, 3), (n, n)
         In: the prior (``P``'s attitude block is set at the first sample); out: the final
         estimate and covariance. After a run of rejected samples the attitude restarts from
-        the measurement; if fewer than 100 samples had been accepted since the last start
-        (which was then suspect) the parameters go back to their state at that start: the
-        prior at the first, else the state before that restart with its bias process carried
-        over the time since.
+        the measurement, and the parameters from the prior if fewer than 100 samples had
+        been accepted since the last start (which was then suspect).
     q_pred, q_post, nu_out, nis_out, status : outputs (Ns, 4), (Ns, 4), (Ns, 3), (Ns,), (Ns,)
         Attitude before and after each update, innovation (rad, S), NIS, sample status.
     hist_t, hist : outputs (H,), (H, 24)
@@ -111,9 +93,8 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
 
     Returns
     -------
-    n_hist, n_reinit, n_undone : int
-        Rows of ``hist`` written; attitude re-initialisations after the first; how many of
-        those were undone (the attitude lost again within 100 samples).
+    n_hist, n_reinit : int
+        Rows of ``hist`` written; attitude re-initialisations after the first.
     """
     Ng, Ns, H = t_g.shape[0], t_s.shape[0], hist_t.shape[0]
     for j in range(Ns):
@@ -126,7 +107,7 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
     while j < Ns and (before_record(t_g, t_s[j]) or use[j] == 0):
         j += 1
     if j >= Ns or Ng < 2 or after_record(t_g, t_s[j]):
-        return 0, 0, 0
+        return 0, 0
     Minv, GG, Att, Aq = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3))
     C, A, T3, T12 = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 12))
     n = P.shape[0]
@@ -141,7 +122,6 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
     for k in range(3):
         Att[k, k] = 1.0
     b0, M0, P0 = b.copy(), M.copy(), P.copy()
-    t_snap, snap_prior, n_undone = 0.0, True, 0  # the state a bad restart goes back to: the prior, at first
     set_params(M, Minv, GG)
     restart_attitude(P, R)
     rate_variance_forms(P, Minv, pq)
@@ -209,27 +189,16 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
         accepted_since_init, consec_rej, n_reinit, to_prior = gate_outcome(
             status, nis_out, j, nis, j_init, accepted_since_init, consec_rej, n_reinit)
         if status[j] == INIT:  # the attitude was lost (or started on an outlier): restart from here
-            if to_prior:  # the last start was bad: back to the state at that start (the prior at the first)
+            if to_prior:  # the last start was bad: back to the prior
                 b[:] = b0
                 M[:, :] = M0
                 P[:, :] = P0
                 set_params(M, Minv, GG)
                 if gm:
                     gs[:6] = gs0[:6]
-                if snap_prior:
-                    if gm:
-                        gs[6] = ts
-                else:  # a restart after good data: its state, the bias process carried to now
-                    _carry(P, b, gs, gm, ts - t_snap, rrw2, qM2, Minv, GG, pq, W, U, gm_tau, gm_sigma2, xz, co)
-                    n_undone += 1
+                    gs[6] = ts
             restart_attitude(P, R)
             rate_variance_forms(P, Minv, pq)
-            if not (to_prior and snap_prior):  # what a later bad restart goes back to
-                b0[:] = b
-                M0[:, :] = M
-                P0[:, :] = P
-                gs0[:6] = gs[:6]
-                t_snap, snap_prior = ts, False
             q[:] = q_meas[j]
             q_post[j, :] = q
             j_init = j
@@ -258,4 +227,4 @@ def run_filter(t_g, raw, increments, avg_w, avg_d, thr2, k2, rel2, t_s, q_meas, 
         hist_t[n_hist] = t_s[j_last]
         record(hist, n_hist, b, M, P)
         n_hist += 1
-    return n_hist, n_reinit, n_undone
+    return n_hist, n_reinit

@@ -26,7 +26,6 @@ from orbcal._jit import jit
 from orbcal.attitude.kernels import dcm_into, qconj_into, qerror_into, qexp_into, qmul_into, qpropagate_inplace
 from orbcal.calibration.joint._ekf_rates import jacobian_rate
 from orbcal.calibration.joint._unit_ekf_steps import (
-    carry_bias_process,
     gain_into,
     parity_basis_into,
     predict,
@@ -162,9 +161,7 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
 
     Returns
     -------
-    n_hist, n_reinit, n_undone : int
-        History rows, attitude restarts after accepted samples, those undone (the attitude lost
-        again within 100 samples: back to the state before, its bias process carried since).
+    n_hist, n_reinit : int
     """
     N, i_al, i_tau, i_s, i_g, D, n = lay[0], lay[2], lay[3], lay[4], lay[5], lay[6], lay[7]
     k2, rel2, tau0, gm_tau, gate, dt_cov, hist_dt = fpar[0], fpar[1], fpar[2], fpar[3], fpar[5], fpar[6], fpar[7]
@@ -186,7 +183,7 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
     while j < Ns and (before_record(t_g, t_s[j]) or use[j] == 0):
         j += 1
     if j >= Ns or Ng < 2 or after_record(t_g, t_s[j]):
-        return 0, 0, 0
+        return 0, 0
     Gs, GQs, gver = np.zeros((NP, 3, N)), np.zeros((NP, 3, 3)), np.full(NP, -1, np.int64)
     Us, uver = np.zeros((NP, N, D)), np.full(NP, -1, np.int64)
     npat = np.zeros(NP, np.int64)
@@ -208,7 +205,6 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
     qS, q_ev, t4a, t4b = np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4)
     Ck, Rk, S3 = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3))
     b0, M0, al0, lat0, gs0, P0 = b.copy(), M.copy(), alpha.copy(), lat.copy(), gs.copy(), P.copy()
-    t_snap, snap_prior, n_undone = 0.0, True, 0  # the state a bad restart goes back to: the prior, at first
     d_lat = lat[0] - tau0 if i_tau >= 0 else 0.0
     _head_frame(head[j], q_meas[j], q_SS_nom, alpha, var_h, qS, Ck, Rk, t4a, t4b)
     restart_attitude(P, n, Rk)
@@ -351,30 +347,17 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
         accepted_since_init, consec_rej, n_reinit, to_prior = gate_outcome(
             status, nis_out, j, nis, j_init, accepted_since_init, consec_rej, n_reinit)
         if status[j] == INIT:  # the attitude was lost (or started on an outlier): restart from here
-            if to_prior:  # the last start was bad: back to the state at that start (the prior at the first)
+            if to_prior:  # the last start was bad: back to the prior
                 b[:] = b0
                 M[:, :] = M0
                 alpha[:, :] = al0
                 lat[:] = lat0
                 gs[:2 * N] = gs0[:2 * N]
+                gs[2 * N] = ts
                 P[:, :] = P0
-                if snap_prior:
-                    gs[2 * N] = ts
-                else:  # a restart after good data: its state, the bias process carried to now
-                    carry_bias_process(P, n, N, b, gs, ts - t_snap, rrw2, lay, gm_tau, gm_s2, co, W, V, rows,
-                                       Gs[p_last])
-                    n_undone += 1
                 ver += 1
                 _head_frame(hk, q_meas[j], q_SS_nom, alpha, var_h, qS, Ck, Rk, t4a, t4b)
             restart_attitude(P, n, Rk)
-            if not (to_prior and snap_prior):  # what a later bad restart goes back to
-                b0[:] = b
-                M0[:, :] = M
-                al0[:, :] = alpha
-                lat0[:] = lat
-                gs0[:2 * N] = gs[:2 * N]
-                P0[:, :] = P
-                t_snap, snap_prior = ts, False
             q[:] = qS
             for k in range(4):
                 q_post[j, k] = q[k]
@@ -396,4 +379,4 @@ def run_unit_filter(t_g, y, pat_int, pat_row, masks, yW, yD, yT, thr2, w_ch, arw
         hist_t[n_hist] = t_last
         record(hist, n_hist, b, M, P, N)
         n_hist += 1
-    return n_hist, n_reinit, n_undone
+    return n_hist, n_reinit

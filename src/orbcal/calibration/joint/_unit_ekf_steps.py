@@ -17,10 +17,9 @@ import numpy as np
 
 from orbcal._jit import jit
 from orbcal.calibration.joint._unit_steps import add_bias_noise
-from orbcal.calibration.joint.steps import gm_coefficients
 from orbcal.estimation._linalg import sym3_inverse, sym3_quadratic
 
-__all__ = ["carry_bias_process", "gain_into", "parity_basis_into", "predict", "update_star", "update_scalar",
+__all__ = ["gain_into", "parity_basis_into", "predict", "update_star", "update_scalar",
            "rate_forms_into", "restart_attitude", "record"]
 
 
@@ -289,22 +288,3 @@ def record(hist, row, b, M, P, N):
             m = N + 3 * c + k
             hist[row, m] = M[c, k]
             hist[row, 4 * N + m] = math.sqrt(max(P[3 + m, 3 + m], 0.0))
-
-
-@jit
-def carry_bias_process(P, n, N, b, gs, dT, rrw2, lay, gm_tau, gm_s2, co, W, V, rows, G):
-    """The bias process (``ŝ``, ``ĝ`` and their covariance) carried over ``dT`` seconds with no
-    measurement: what the time loop does over an interval, in one exact step; the attitude is
-    restarted after it."""
-    i_s, i_g = lay[4], lay[5]
-    if dT <= 0.0 or (i_s == 0 and i_g == 0):
-        return
-    e = math.exp(-dT / gm_tau) if i_g > 0 else 1.0
-    ce = -math.expm1(-dT / gm_tau) * gm_tau if i_g > 0 else 0.0
-    for c in range(N):
-        if i_s > 0:
-            gs[N + c] += dT * b[c] + (ce * gs[c] if i_g > 0 else 0.0)
-        if i_g > 0:
-            gs[c] *= e
-            gm_coefficients(dT, gm_tau, gm_s2[c], co[c])
-    predict(P, n, N, np.eye(3), np.zeros((3, 4 * N)), np.zeros((3, 3)), dT, G, rrw2, i_s, i_g, co, W, V, rows)

@@ -74,7 +74,7 @@ class FilterRun:
     update), ``nu`` (3, rad, S), ``nis``, ``status`` (:class:`StarStatus`). The final
     estimate ``b`` (3, rad/s, G), ``M`` (3, 3) and covariance ``P`` (15, 15); the history
     ``hist_t`` (K,) s and ``hist`` (K, 24: ``b, vec M, σ_b, σ_M``); ``n_reinit`` attitude
-    restarts (``n_undone`` of them undone); ``R`` (3,) the star variances used (rad²). With a Gauss-Markov bias ``P`` is
+    restarts; ``R`` (3,) the star variances used (rad²). With a Gauss-Markov bias ``P`` is
     21x21 (``[δθ, δb, vec δM, δs, δg]``) and ``gs`` (8,) holds ``ĝ``, ``ŝ = ∫ (b + g) dt``,
     the start and end times of ``s`` (``_ekf_kernels.run_filter``).
     """
@@ -92,7 +92,6 @@ class FilterRun:
     n_reinit: int
     R: np.ndarray
     gs: np.ndarray | None = None
-    n_undone: int = 0  # restarts undone (the attitude lost again within 100 samples)
 
 
 def _window_mean(t_g, cum, t_eval, window):
@@ -219,14 +218,14 @@ class CalibrationKalmanFilter:
         H = int(min(Ns, span / self.history_dt + 3)) + 2
         hist_t, hist = np.empty(H), np.empty((H, _k.HIST_WIDTH))
         gate = np.inf if self.gate_nis is None else float(self.gate_nis)
-        n_hist, n_reinit, n_undone = _k.run_filter(
+        n_hist, n_reinit = _k.run_filter(
             t_g, g.data, g.increments, avg_w, avg_d, thr2, self.shrink_k**2, JACOBIAN_REL_FLOOR**2, t_s, q_meas,
             use, R, noise.arw, noise.rrw,
             _qm2(self.misalignment_process_noise), gate, float(self.cov_dt_max),
             float(self.history_dt), b, M, P, q_pred, q_post, nu, nis, status, hist_t, hist, float(noise.gm_tau),
             float(noise.gm_sigma), gs)
         return FilterRun(q_pred, q_post, nu, nis, status, b, M, 0.5 * (P + P.T), hist_t[:n_hist], hist[:n_hist],
-                         int(n_reinit), R, gs if n == 21 else None, int(n_undone))
+                         int(n_reinit), R, gs if n == 21 else None)
 
     def fit(self, ds):
         """Run the filter on the :class:`~orbcal.telemetry.dataset.Dataset` ``ds``; returns
@@ -303,7 +302,7 @@ class CalibrationKalmanFilter:
             _w.weak_parameters("ekf", weak, self.prior_sigma_b, self.prior_sigma_M),
             _w.rejected_samples("ekf", n_rej,
                                 f"{n_screen} by the pre-screen, {n_gate} by the NIS gate {self.gate_nis}"),
-            _w.reinitialised("ekf", res.n_reinit, res.n_undone),
+            _w.reinitialised("ekf", res.n_reinit),
             _w.estimated_noise("ekf", noise),
         ) if w]
         nu = res.nu[acc]

@@ -30,11 +30,6 @@ def rejected_samples(method, n, detail):
     return f"{method}: {n} star samples rejected as outliers ({detail})" if n else None
 
 
-def reinitialised(method, n, undone=0):
-    if not n:
-        return None
-    text = f"{method}: the attitude was re-initialised {n} times (long runs of rejected star samples)"
-    if undone:
-        text += (f"; {undone} of these restarts lost the attitude again within 100 samples and were undone (the "
-                 "estimate went back to its state before the restart; the samples since not used)")
-    return text
+def reinitialised(method, n):
+    return (f"{method}: the attitude was re-initialised {n} times (long runs of rejected star samples)"
+            if n else None)

@@ -40,7 +40,13 @@ from orbcal.calibration.joint.unit import (
     unit_parameter_names,
     unit_prior,
 )
-from orbcal.calibration.joint.unit_faults import fit_leaving_out, note_left_out, parity_outputs
+from orbcal.calibration.joint.unit_faults import (
+    fit_leaving_out,
+    note_left_out,
+    parity_outputs,
+    rateless,
+    rateless_warning,
+)
 from orbcal.calibration.joint.unit_noise import Residuals, _chain, noise_stages
 from orbcal.calibration.result import CalibrationResult
 
@@ -56,9 +62,15 @@ def fit_unit(ds, *, estimate_latency=False, prior_sigma_b=PRIOR_SIGMA_B, prior_s
     prior = unit_prior(um, estimate_latency, prior_sigma_b, prior_sigma_M)
     b, M = np.zeros(N), um.H.copy()
     alpha, tau = np.zeros((K - 1, 3)), um.tau0
-    log = []
+    log = StepLog()
     gate = np.inf if gate_nis is None else float(gate_nis)
     screen = _screen(um, b, M, alpha, tau, estimate_latency, prior)
+    no_rate, spans = rateless(um)
+    if no_rate.any():  # no three-axis rate there: not used in any pass (unit_faults.rateless)
+        every = (~no_rate).astype(np.int8)
+        use = screen.use * every
+        ok = np.flatnonzero(use == 1)
+        screen = Screen(use, int(ok[0]) if no_rate[screen.j0] and ok.size else screen.j0, screen.lost, every)
     b, M, alpha, tau, res, converged, um = _noise_stages(um, b, M, alpha, tau, estimate_latency, prior, gate, log,
                                                          max_iterations, tol_sigma, screen)
 
@@ -72,17 +84,19 @@ def fit_unit(ds, *, estimate_latency=False, prior_sigma_b=PRIOR_SIGMA_B, prior_s
     um, _, jumps, left_out = fit_leaving_out(um, refit, M, b)
     b, M, alpha, tau, res, converged = last
     out = _result(um, b, M, alpha, tau, res, prior, log, converged, estimate_latency, method, gate_nis,
-                  max_iterations, screen.lost)
+                  max_iterations, screen.lost, (no_rate, spans))
     return note_left_out(out, jumps, left_out, method)
 
 
 class Screen(NamedTuple):
     """The pre-screen (as the triad's ``batch.Screen``): ``use`` (Ns,) int8 (0: skipped in the
-    first pass), the starting sample ``j0`` and ``lost``, the samples before it that disagree."""
+    first pass), the starting sample ``j0`` and ``lost``, the samples before it that disagree;
+    ``every`` (Ns,) int8 or None: 0 where a sample is skipped in every pass (no gyro rate there)."""
 
     use: np.ndarray
     j0: int
     lost: int
+    every: np.ndarray | None = None
 
 
 def _screen(um, b, M, alpha, tau, latency, prior, k=10.0) -> Screen:
@@ -158,18 +172,28 @@ def _gauss_newton(um, b, M, alpha, tau, estimate_latency, prior, gate, log, max_
     N, K = um.N, um.K
     coarse, keep = _coarse(um)
     use, j0 = (np.ones(um.t_s.size, np.int8), 0) if screen is None else screen[:2]
+    every = np.ones(um.t_s.size, np.int8) if screen is None or screen.every is None else screen.every
     p_prior = _flat(np.zeros(N), um.H, np.zeros((K - 1, 3)), um.tau0, estimate_latency)
     tau_in = tau
     converged = False
-    for _ in range(max_iterations):
+    good = None  # (point, pass, its step p) of the last full pass that held the attitude
+    n_pass = n_back = 0
+    while n_pass < max_iterations and n_back < max_iterations:
         if prev is None:  # the first pass: screened, and a loose gate (far from the solution)
             model, scr = um, (use, j0)
             if coarse is not None:
                 model, scr = coarse, (np.ascontiguousarray(use[keep]), int(np.searchsorted(keep, j0)))
             res = run_pass(model, b, M, alpha, tau, estimate_latency, None, prior, 100.0 * gate, screen=scr)
         else:
-            res = run_pass(um, b, M, alpha, tau, estimate_latency, prev, prior, gate,
-                           screen=(np.ones(um.t_s.size, np.int8), j0))
+            res = run_pass(um, b, M, alpha, tau, estimate_latency, prev, prior, gate, screen=(every, j0))
+            x = _flat(b, M, alpha, tau, estimate_latency)
+            if good is not None and _lost(res, good[1]):  # the attitude lost where the last pass held it:
+                x = 0.5 * (good[0] + x)  # not a step to take; back half way, the last good pass's rate kept
+                b, M, alpha, tau = _unflat(x, N, K, estimate_latency, tau_in)
+                log.lost += 1
+                n_back += 1
+                continue
+        n_pass += 1
         if N > 3:
             Jp, hp = parity_information(um, M, b, res.w_j)
             dp, cov = _combine(res.dp, res.cov, Jp, hp, prior)
@@ -183,6 +207,8 @@ def _gauss_newton(um, b, M, alpha, tau, estimate_latency, prior, gate, log, max_
         step = float(np.max((np.abs(dp) / sig)[det] if det.any() else np.abs(dp) / sig))
         log.append(step)
         done = step < tol_sigma and prev is not None
+        if prev is not None:
+            good = (_flat(b, M, alpha, tau, estimate_latency), res, p)
         prev = res
         if done:
             converged = True
@@ -190,7 +216,23 @@ def _gauss_newton(um, b, M, alpha, tau, estimate_latency, prior, gate, log, max_
         # the next linearisation point: an undetermined parameter held at its prior mean, where it
         # cannot move the least-squares gain the others are seen through (parameters.hold_undetermined)
         b, M, alpha, tau = _unflat(hold_undetermined(p, p_prior, sig, prior), N, K, estimate_latency, tau_in)
+    if good is not None and res is not good[1]:  # ended on a pass that lost the attitude: the last good one
+        p, res = good[2], good[1]
     return (*_unflat(p, N, K, estimate_latency, tau_in), res, converged)
+
+
+class StepLog(list):
+    """Each Gauss-Newton pass's largest step of a determined parameter (σ); ``lost``: the passes
+    not taken, that lost the attitude where the pass before held it (:func:`_gauss_newton`)."""
+
+    def __init__(self):
+        super().__init__()
+        self.lost = 0
+
+
+def _lost(res, ref, drop=0.2):
+    """Whether pass ``res`` accepted fewer than ``1 − drop`` of the star samples ``ref`` did."""
+    return np.sum(res.status == ACCEPTED) < (1.0 - drop) * np.sum(ref.status == ACCEPTED)
 
 
 def _flat(b, M, alpha, tau, latency):
@@ -205,7 +247,7 @@ def _unflat(p, N, K, latency, tau):
 
 
 def _result(um, b, M, alpha, tau, res: UnitPass, prior, log, converged, latency, method, gate_nis, max_it,
-            lost=0):
+            lost=0, no_rate=(None, ())):
     from orbcal.calibration.joint import messages as _w
 
     N = um.N
@@ -221,8 +263,10 @@ def _result(um, b, M, alpha, tau, res: UnitPass, prior, log, converged, latency,
     if weak_names:
         warnings.append(f"{method}: the data hardly determine " + ", ".join(weak_names)
                         + f" (σ above {PRIOR_LIMITED:g} of the prior σ); their values and σ come from the prior")
-    warnings += [w for w in (_w.rejected_samples(method, n_rej, f"NIS > {gate_nis:g}"),
-                             _w.reinitialised(method, res.n_reinit)) if w]
+    n_rateless = int(np.sum(no_rate[0])) if no_rate[0] is not None else 0
+    skipped = int(np.sum(no_rate[0] & (status == REJECTED))) if n_rateless else 0  # counted, said apart
+    warnings += [w for w in (_w.rejected_samples(method, n_rej - skipped, f"NIS > {gate_nis:g}"),
+                             rateless_warning(no_rate[1], n_rateless), _w.reinitialised(method, res.n_reinit)) if w]
     if not converged:
         warnings.append(f"{method}: not converged in {max_it} iterations (last step {log[-1]:.2g} σ)")
     est = [k for k, v in um.noise_source.items() if v == "estimated"]
@@ -241,7 +285,8 @@ def _result(um, b, M, alpha, tau, res: UnitPass, prior, log, converged, latency,
     nu = res.nu[acc]
     nis_mean = float(np.mean(res.nis[acc])) if acc.any() else float("nan")
     diag = {
-        "iterations": len(log), "steps_sigma": log, "converged": converged, "rejected_star_samples": n_rej,
+        "iterations": len(log), "steps_sigma": list(log), "lost_passes": log.lost, "converged": converged,
+        "rejected_star_samples": n_rej,
         "used_star_samples": int(acc.sum() + np.sum(status == INIT)), "reinitialisations": res.n_reinit,
         "residual_rms_rad": np.sqrt(np.mean(nu**2, axis=0)).tolist() if acc.any() else [float("nan")] * 3,
         "nis_mean": nis_mean, "span_s": res.span, "undetermined": weak_names,

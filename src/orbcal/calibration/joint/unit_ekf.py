@@ -37,7 +37,13 @@ from orbcal.calibration.joint.noise import check_gauss_markov_meta
 from orbcal.calibration.joint.parameters import PRIOR_LIMITED, PRIOR_SIGMA_B, PRIOR_SIGMA_M, undetermined
 from orbcal.calibration.joint.status import GATE_NIS, StarStatus
 from orbcal.calibration.joint.unit import unique_rows, unit_model, unit_parameter_names, unit_prior
-from orbcal.calibration.joint.unit_faults import fit_leaving_out, note_left_out, parity_outputs
+from orbcal.calibration.joint.unit_faults import (
+    fit_leaving_out,
+    note_left_out,
+    parity_outputs,
+    rateless,
+    rateless_warning,
+)
 from orbcal.calibration.joint.unit_noise import Residuals, noise_stages
 from orbcal.calibration.result import CalibrationResult
 from orbcal.errors import DatasetError
@@ -236,6 +242,7 @@ class UnitKalmanFilter:
                 q_S = qmul(um.q_meas[rows], qconj(um.q_SS_nom[k]))
                 use[rows] = screen_star(um.t_g, gyro["cum_S"], um.t_s[rows], q_S, np.eye(3), np.sqrt(var_S[k]),
                                         gyro["arw_S"])
+        use[rateless(um)[0]] = 0  # no three-axis rate there (unit_faults.rateless)
         return {**gyro, "var_h": np.ascontiguousarray(sig**2), "use": use}
 
     def _layout(self, um):
@@ -272,15 +279,14 @@ class UnitKalmanFilter:
         gate = np.inf if self.gate_nis is None else float(self.gate_nis)
         fpar = np.concatenate([[self.shrink_k**2, JACOBIAN_REL_FLOOR**2, um.tau0, float(um.gm_tau) if gm else 1.0,
                                 0.0, gate, float(self.cov_dt_max), float(self.history_dt)], gm_s2])  # σ² per channel
-        n_hist, n_reinit, n_undone = _k.run_unit_filter(
+        n_hist, n_reinit = _k.run_unit_filter(
             um.t_g, um.data, inp["pat_int"], inp["pat_row"], inp["masks"], inp["yW"], inp["yD"], inp["yT"], inp["thr2"],
             inp["w"], um.arw**2, inp["sig_ch"], inp["V0"], um.t_s, um.q_meas, um.head, um.q_SS_nom, inp["var_h"],
             inp["use"], np.ascontiguousarray(rrw**2), lay, fpar, b, M, alpha, lat, gs, P, q_pred, q_post, nu, nis,
             status, hist_t, hist)
         return dict(b=b, M=M, alpha=alpha[:K - 1], tau=float(lat[0]), gs=gs, P=0.5 * (P + P.T), q_pred=q_pred,
                     q_post=q_post, nu=nu, nis=nis, status=status, hist_t=hist_t[:n_hist], hist=hist[:n_hist],
-                    n_reinit=int(n_reinit), n_undone=int(n_undone), prior=prior, layout=(n_par, i_tau, i_s, i_g, n),
-                    rrw=rrw)
+                    n_reinit=int(n_reinit), prior=prior, layout=(n_par, i_tau, i_s, i_g, n), rrw=rrw)
 
     # the result ---------------------------------------------------------------------------
     def _result(self, um, inp, out, passes):
@@ -311,10 +317,13 @@ class UnitKalmanFilter:
         if weak_names:
             warnings.append("ekf: the data hardly determine " + ", ".join(weak_names) + f" (σ above {PRIOR_LIMITED:g} "
                             "of the prior σ); their values and σ come from the prior")
+        no_rate, spans = rateless(um)  # skipped as the pre-screen's are (counted), said apart
+        skipped = int(np.sum(no_rate & (status == StarStatus.SCREENED)))
         warnings += [w for w in (
-            _w.rejected_samples("ekf", n_gate + n_screen,
-                                f"{n_screen} by the pre-screen, {n_gate} by the NIS gate {self.gate_nis}"),
-            _w.reinitialised("ekf", out["n_reinit"], out["n_undone"])) if w]
+            _w.rejected_samples("ekf", n_gate + n_screen - skipped,
+                                f"{n_screen - skipped} by the pre-screen, {n_gate} by the NIS gate {self.gate_nis}"),
+            rateless_warning(spans, int(np.sum(no_rate))),
+            _w.reinitialised("ekf", out["n_reinit"])) if w]
         est = [k for k, v in um.noise_source.items() if v == "estimated"]
         if est:
             warnings.append(f"ekf: noise levels estimated from the data ({', '.join(est)})")

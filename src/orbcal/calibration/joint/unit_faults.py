@@ -7,6 +7,10 @@ report). A parity fault isolated to one channel (N ≥ 5) is a jump the estimate
 :func:`fit_leaving_out` refits with that channel missing from :data:`WINDOW_BEFORE_S` before its
 detection on, while an isolated fault remains and more than four channels would be left, and
 :func:`note_left_out` writes the detections and what was left out into the result.
+:func:`rateless`: the spans where the live gyros no longer span three axes (two of a pyramid
+failed): no three-axis rate carries the attitude there, so their star samples are not used
+(the estimators skip them; before, they thrashed on them: thousands of samples "rejected as
+outliers" and the attitude restarted again and again).
 """
 
 from dataclasses import replace
@@ -16,8 +20,8 @@ import numpy as np
 from orbcal.calibration.joint.parity import detect_faults, parity_residual
 from orbcal.calibration.joint.unit import unique_rows
 
-__all__ = ["parity_outputs", "isolated_jumps", "mask_channel", "fit_leaving_out", "note_left_out",
-           "WINDOW_BEFORE_S", "PARITY_ROWS"]
+__all__ = ["parity_outputs", "isolated_jumps", "mask_channel", "fit_leaving_out", "note_left_out", "rateless",
+           "rateless_warning", "WINDOW_BEFORE_S", "PARITY_ROWS"]
 
 WINDOW_BEFORE_S = 1.0  # a jump detected at t is left out from t − this (the test window's length)
 PARITY_ROWS = 20000  # the parity residual kept for the report: at most this many rows
@@ -104,3 +108,27 @@ def note_left_out(out, jumps, left_out, method):
         out.warnings.append(f"{method}: gyro {ch + 1} left out of the estimate from t = {t0:.3f} s on (a parity "
                             "fault isolated it)")
     return out
+
+
+def rateless(um):
+    """``(mask, spans)``: the star samples of ``um`` whose instant lies in a gyro interval whose
+    live channels do not span three axes (their nominal axes of rank < 3), and those spans
+    ``[(t_from, t_to, live channel numbers from 1)]``."""
+    full = np.array([p.sum() >= 3 and np.linalg.matrix_rank(um.H[p]) == 3 for p in um.patterns], bool)
+    bad = ~full[um.pat]
+    if not bad.any():
+        return np.zeros(um.t_s.size, bool), []
+    i = np.clip(np.searchsorted(um.t_g, um.t_s, side="right") - 1, 0, bad.size - 1)
+    edges = np.diff(np.concatenate([[0], bad.astype(np.int8), [0]]))
+    spans = [(float(um.t_g[a]), float(um.t_g[e]), [int(c) + 1 for c in np.flatnonzero(um.patterns[um.pat[a]])])
+             for a, e in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True)]
+    return bad[i], spans
+
+
+def rateless_warning(spans, n):
+    """The one warning of :func:`rateless`'s ``spans`` and its ``n`` star samples, or None."""
+    if not spans:
+        return None
+    where = "; ".join(f"t = {a:.3f}-{b:.3f} s (live gyros: {', '.join(map(str, c)) or 'none'})" for a, b, c in spans)
+    return (f"gyro unit: the live gyros do not span three axes in {where}: no rate carries the attitude there; "
+            f"its {n} star samples not used")
