@@ -41,11 +41,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-__all__ = [
-    "SCALES", "TIME_SYSTEMS", "GPS_MINUS_TAI_S", "TT_MINUS_TAI_S", "DEFAULT_EPOCH", "Instants", "EpochFields",
-    "parse_iso", "parse_instant", "check_fields", "fields_to_instants", "epoch_instant", "elapsed_s",
-    "count_offset_s", "format_epochs", "format_epochs_arrow", "format_instant",
-]
+__all__ = ["SCALES", "TIME_SYSTEMS", "GPS_MINUS_TAI_S", "TT_MINUS_TAI_S", "DEFAULT_EPOCH", "Instants", "EpochFields",
+           "parse_iso", "parse_instant", "check_fields", "fields_to_instants", "epoch_instant", "elapsed_s",
+           "count_offset_s", "format_epochs", "format_epochs_arrow", "format_instant"]
 
 SCALES = ("UTC", "TAI", "TT", "GPS")
 TIME_SYSTEMS = SCALES
@@ -56,10 +54,9 @@ DEFAULT_EPOCH = "2000-01-01T12:00:00"  # t = 0 when no epoch is given (J2000.0's
 _DAY_S = 86400.0
 _MJD0 = 2400000.5
 _CUM_DAYS = np.array([0, 31, 59, 90, 120, 151, 181, 212, 243, 273, 304, 334, 365])
-_CAL = (r"^\s*(?P<y>[0-9]{4})-(?P<mo>[0-9]{2})-(?P<d>[0-9]{2})[T ](?P<h>[0-9]{2}):(?P<mi>[0-9]{2}):"
-        r"(?P<s>[0-9]{2})(?P<f>\.[0-9]*)?(?P<z>Z|[+-]00:?00)?\s*$")
-_DOY = (r"^\s*(?P<y>[0-9]{4})-(?P<doy>[0-9]{3})[T ](?P<h>[0-9]{2}):(?P<mi>[0-9]{2}):"
-        r"(?P<s>[0-9]{2})(?P<f>\.[0-9]*)?(?P<z>Z|[+-]00:?00)?\s*$")
+_HMS = r"[T ](?P<h>[0-9]{2}):(?P<mi>[0-9]{2}):(?P<s>[0-9]{2})(?P<f>\.[0-9]*)?(?P<z>Z|[+-]00:?00)?\s*$"
+_CAL = r"^\s*(?P<y>[0-9]{4})-(?P<mo>[0-9]{2})-(?P<d>[0-9]{2})" + _HMS
+_DOY = r"^\s*(?P<y>[0-9]{4})-(?P<doy>[0-9]{3})" + _HMS
 
 
 @dataclass(frozen=True)
@@ -387,10 +384,8 @@ def _format_from(e: Instants, t, scale: str, ndp: int):
             a1, a2 = erfa.taiutc(tai1, tai2)
         elif scale == "TT":
             a1, a2 = erfa.taitt(tai1, tai2)
-        elif scale == "GPS":
-            a1, a2 = tai1, tai2 + GPS_MINUS_TAI_S / _DAY_S
-        else:
-            a1, a2 = tai1, tai2
+        else:  # TAI, or GPS at its constant offset
+            a1, a2 = tai1, (tai2 + GPS_MINUS_TAI_S / _DAY_S if scale == "GPS" else tai2)
         iy, im, iday, hmsf = erfa.d2dtf("UTC" if scale == "UTC" else "TAI", ndp,
                                         np.atleast_1d(a1), np.atleast_1d(a2))
 
