@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from orbcal.sensors.correction import correct_unit
+
 __all__ = ["CalibrationResult", "error_to_matrix_jacobian", "per_gyro_errors", "is_triad"]
 
 
@@ -273,24 +275,7 @@ class CalibrationResult:
         w = np.asarray(omega_G, dtype=float)
         if w.ndim not in (1, 2) or w.shape[-1] != n_ch:
             raise ValueError(f"Expected omega_G to have shape (n, {n_ch}) or ({n_ch},), got {w.shape}")
-        one = w.ndim == 1
-        M_pinv = np.linalg.pinv(M)  # (3, N); M⁻¹ for a triad
-        y = np.atleast_2d(w) - np.asarray(self.bias_G, float)
-        if n_ch == 3:  # the one triad correction every estimator uses (orbcal.sensors.correction)
-            from orbcal.sensors.correction import correct_rates
-
-            out = correct_rates(np.atleast_2d(w), self.bias_G, M_pinv)
-        else:
-            out = y @ M_pinv.T  # (n, N) @ (N, 3)
-        partial = ~np.isfinite(y).all(axis=1)
-        for k in np.flatnonzero(partial):
-            ok = np.isfinite(y[k])
-            Mk = M[ok]
-            if Mk.shape[0] < M.shape[1] or np.linalg.matrix_rank(Mk) < M.shape[1]:
-                out[k] = np.nan
-            else:
-                out[k] = np.linalg.lstsq(Mk, y[k, ok], rcond=None)[0]
-        return out[0] if one else out
+        return correct_unit(w, self.bias_G, M)
 
     def to_dict(self) -> dict:
         """The ``calibration.json`` document of this one method (JSON-ready).

@@ -174,6 +174,8 @@ def crlb_block(ds: Dataset, headline: CalibrationResult) -> dict | None:
     from orbcal.calibration.joint.crlb import crlb_for_dataset
 
     extra = {}
+    if headline.n_gyros != ds.n_gyros:  # the paper's virtual triad of a unit: no bound of its own
+        return None
     try:
         if headline.triad and _plain(ds):
             sb, sM, _ = crlb_for_dataset(ds, headline)

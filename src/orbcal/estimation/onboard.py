@@ -14,7 +14,7 @@ from orbcal.attitude.quaternion import dcm_from_quat, qconj, qmul, quat_exp, qua
 from orbcal.errors import DatasetError
 from orbcal.estimation.mekf import run_mekf
 from orbcal.estimation.robust import robust_sigma as _robust_sigma
-from orbcal.sensors.correction import correct_rates
+from orbcal.sensors.correction import correct_rates, correct_unit
 
 __all__ = [
     "filter_dataset", "write_filter_output", "write_filter_aem", "FILTER_COLUMNS",
@@ -32,23 +32,78 @@ FILTER_COLUMNS = ("t", "q0", "q1", "q2", "q3", "wx", "wy", "wz", "bx", "by", "bz
                   "sig_thx", "sig_thy", "sig_thz", "sig_bx", "sig_by", "sig_bz")
 
 
+def _is_unit(ds, calib):
+    """Whether the gyro is corrected as a unit of single-axis gyros (N ≠ 3, axes given, or an N×3 calibration)."""
+    return (ds.n_gyros != 3 or getattr(ds, "gyro_axes_B", None) is not None
+            or (calib is not None and np.shape(calib.M) != (3, 3)))
+
+
 def _corrected_gyro(ds, calib):
-    """``(t, ω_B, M⁻¹, C_BS)``: the gyro corrected by the calibration, in B (rad/s)."""
+    """``(t, ω_B, M⁺, C_BS)``: the gyro corrected by the calibration, in B (rad/s); ``M⁺``
+    (3, N) maps the channels to S (``M⁻¹`` for a triad). A unit of N gyros: the least-squares
+    rate of the channels present in each row (:func:`~orbcal.sensors.correction.correct_unit`);
+    the rows where they do not give three axes are left out."""
     t_g, omega_G = ds.gyro.rates()
     t_g = np.asarray(t_g, dtype=float)
     omega_G = np.asarray(omega_G, dtype=float)
+    C_BS = dcm_from_quat(ds.q_BS)
+    if _is_unit(ds, calib):
+        N = ds.n_gyros
+        M = np.asarray(ds.nominal_M if calib is None else calib.M, float)
+        b = np.zeros(N) if calib is None else np.asarray(calib.bias_G, float)
+        if M.shape != (N, 3) or b.shape != (N,):
+            raise DatasetError(f"calibration: gyro_matrix {M.shape} and gyro_bias {b.shape} do not fit the "
+                               f"dataset's {N} gyro channels")
+        if not np.all(np.isfinite(M)) or np.linalg.matrix_rank(M) < 3:
+            raise DatasetError("calibration: the gyro_matrix's rows do not span three axes")
+        omega_S = correct_unit(np.where(ds.gyro.rates_ok(), omega_G, np.nan), b, M)
+        keep = np.isfinite(omega_S).all(axis=1)
+        return t_g[keep], np.ascontiguousarray(omega_S[keep] @ C_BS.T), np.linalg.pinv(M), C_BS
     if calib is None:
         M, b_G = ds.C_GS, np.zeros(3)
     else:
         M, b_G = np.asarray(calib.M, float), np.asarray(calib.bias_G, float)
-        if M.shape != (3, 3) or b_G.shape != (3,):
-            raise ValueError(f"Expected calibration M (3, 3) and bias_G (3,), got {M.shape}, {b_G.shape}")
     if not np.all(np.isfinite(M)) or abs(np.linalg.det(M)) < 1e-6:
         raise ValueError("The calibration's gyro_matrix is not invertible")
     M_inv = np.linalg.inv(M)
-    C_BS = dcm_from_quat(ds.q_BS)
     omega_B = correct_rates(omega_G, b_G, C_BS @ M_inv)  # ω_B = C_BS M⁻¹ (ω*_G − b)
     return t_g, np.ascontiguousarray(omega_B), M_inv, C_BS
+
+
+def _rate_noise(level, M_inv):
+    """The largest σ of ``M⁺ n`` for channel noise ``level`` (one number or one per channel):
+    ``level ‖M⁻¹‖₂`` for one level (the triad's)."""
+    lv = np.broadcast_to(np.asarray(level, float), (M_inv.shape[1],))
+    return float(np.sqrt(np.max(np.linalg.eigvalsh(M_inv @ np.diag(lv**2) @ M_inv.T))))
+
+
+def _several_heads(ds, calib, t_g, omega_B, sigma_v, dt_g):
+    """``(q_IB per star sample, R_B per sample (m, 3, 3), the reference head's σ, {id: σ})``:
+    each sample through its head's mounting, ``q_BS_k ⊗ exp(α_k)`` with the calibration's
+    relative alignment ``α_k`` when it has one, and its head's σ: stated (the head's, else the
+    top-level ``star_sigma``), or estimated from that head's samples as for one head."""
+    ids = ds.star.head_ids()
+    t_s, q_IS = np.asarray(ds.star.t, float), np.asarray(ds.star.q_IS, float)
+    aligned = {} if calib is None else (calib.star_heads or {})
+    q_IB, R_j, sigmas = np.empty_like(q_IS), np.empty((t_s.size, 3, 3)), {}
+    for h in ds.head_ids:
+        head, rows = ds.head(h), np.flatnonzero(ids == h)
+        alpha = aligned.get(str(h), {}).get("relative_alignment_error")
+        q_BS = np.asarray(head.q_BS, float)
+        q_BS = q_BS if alpha is None else qmul(q_BS, quat_exp(np.asarray(alpha, float)))
+        C_BS = dcm_from_quat(q_BS)
+        s = head.star_sigma if head.star_sigma is not None else ds.spec.star_sigma
+        if s is None:
+            inside = rows[(t_s[rows] >= t_g[0]) & (t_s[rows] <= t_g[-1])]
+            if inside.size < 4:
+                raise DatasetError(f"{ds.source or 'dataset'}: no star_sigma in meta.json for head {h} and too few "
+                                   "of its samples to estimate it")
+            r = _star_residuals(t_g, omega_B, t_s[inside], q_IS[inside], C_BS)
+            s = _estimate_star_sigma(r, np.diff(t_s[inside]), sigma_v, dt_g)
+        sigmas[h] = np.asarray(s, float).reshape(3)
+        q_IB[rows] = qmul(q_IS[rows], qconj(q_BS))
+        R_j[rows] = C_BS @ np.diag(sigmas[h] ** 2) @ C_BS.T
+    return q_IB, R_j, sigmas[ds.reference_head], sigmas
 
 
 def _estimate_sigma_v(t_g, omega_B):
@@ -153,28 +208,37 @@ def filter_dataset(ds, calib=None, *, sigma_v=None, sigma_u=None, gate=DEFAULT_G
         raise DatasetError(f"{ds.source or 'dataset'}: no star sample inside the gyro time span")
     gain = float(np.linalg.norm(M_inv, 2))
     spec = ds.spec
+    unit = _is_unit(ds, calib)
     if sigma_v is None:
-        sigma_v = (spec.gyro_arw * gain if spec.gyro_arw is not None
+        sigma_v = ((_rate_noise(spec.gyro_arw, M_inv) if unit else spec.gyro_arw * gain) if spec.gyro_arw is not None
                    else _estimate_sigma_v(t_g, omega_B))
     if sigma_u is None:
-        sigma_u = spec.gyro_rrw * gain if spec.gyro_rrw is not None else DEFAULT_SIGMA_U
+        sigma_u = ((_rate_noise(spec.gyro_rrw, M_inv) if unit else spec.gyro_rrw * gain) if spec.gyro_rrw is not None
+                   else DEFAULT_SIGMA_U)
     sigma_v, sigma_u = float(sigma_v), float(sigma_u)
 
     i0, i1 = in_span[0], in_span[-1] + 1
-    r_S = _star_residuals(t_g, omega_B, t_s[i0:i1], q_IS[i0:i1], C_BS)
     dt_s = np.diff(t_s[i0:i1])
-    if spec.star_sigma is not None:
-        star_sigma = np.asarray(spec.star_sigma, dtype=float).reshape(3)
-    elif len(r_S) >= 3:
-        star_sigma = _estimate_star_sigma(r_S, dt_s, sigma_v, float(np.median(np.diff(t_g))))
+    dt_g = float(np.median(np.diff(t_g)))
+    if len(ds.head_ids) > 1:  # each head's mounting (its calibrated alignment) and σ
+        q_IB_meas, R_j, star_sigma, sigma_heads = _several_heads(ds, calib, t_g, omega_B, sigma_v, dt_g)
+        r_B = _star_residuals(t_g, omega_B, t_s[i0:i1], q_IB_meas[i0:i1], np.eye(3))
+        j0 = i0 + _pick_init(r_B, dt_s, np.max(list(sigma_heads.values()), axis=0), sigma_v)
+        R_B = R_j[j0]
     else:
-        raise DatasetError(f"{ds.source or 'dataset'}: no star_sigma in meta.json and too few "
-                           "star samples to estimate it")
-    R_B = C_BS @ np.diag(star_sigma**2) @ C_BS.T  # R_B = C_BS diag(σ²) C_SB
-
-    j0 = i0 + _pick_init(r_S, dt_s, star_sigma, sigma_v)
+        r_S = _star_residuals(t_g, omega_B, t_s[i0:i1], q_IS[i0:i1], C_BS)
+        if spec.star_sigma is not None:
+            star_sigma = np.asarray(spec.star_sigma, dtype=float).reshape(3)
+        elif len(r_S) >= 3:
+            star_sigma = _estimate_star_sigma(r_S, dt_s, sigma_v, dt_g)
+        else:
+            raise DatasetError(f"{ds.source or 'dataset'}: no star_sigma in meta.json and too few "
+                               "star samples to estimate it")
+        R_B = C_BS @ np.diag(star_sigma**2) @ C_BS.T  # R_B = C_BS diag(σ²) C_SB
+        R_j, sigma_heads = None, None
+        j0 = i0 + _pick_init(r_S, dt_s, star_sigma, sigma_v)
+        q_IB_meas = qmul(q_IS, qconj(ds.q_BS))  # q_IB = q_IS ⊗ q_SB
     k0 = int(np.searchsorted(t_g, t_s[j0], side="right") - 1)
-    q_IB_meas = qmul(q_IS, qconj(ds.q_BS))  # q_IB = q_IS ⊗ q_SB
     # back from the star time to the gyro time k0 with the gyro's rate
     q0 = qmul(q_IB_meas[j0], quat_exp(-omega_B[k0] * (t_s[j0] - t_g[k0])))
     P0 = np.zeros((6, 6))
@@ -183,7 +247,8 @@ def filter_dataset(ds, calib=None, *, sigma_v=None, sigma_u=None, gate=DEFAULT_G
         P0[3:, 3:] = DEFAULT_BIAS_SIGMA**2 * np.eye(3)
     else:
         T = C_BS @ M_inv  # residual bias in B = C_BS M⁻¹ δb_G
-        P0[3:, 3:] = T @ np.asarray(calib.covariance, float)[:3, :3] @ T.T
+        n_b = M_inv.shape[1]
+        P0[3:, 3:] = T @ np.asarray(calib.covariance, float)[:n_b, :n_b] @ T.T
         P0[3:, 3:] += BIAS_SIGMA_FLOOR**2 * np.eye(3)
 
     m = len(t_s)
@@ -192,7 +257,7 @@ def filter_dataset(ds, calib=None, *, sigma_v=None, sigma_u=None, gate=DEFAULT_G
     q_o, b_o, sig_o, nis_u, acc_u, _, reset_u = run_mekf(
         np.ascontiguousarray(t_g[k0:]), np.ascontiguousarray(omega_B[k0:]),
         np.ascontiguousarray(t_s[use]), np.ascontiguousarray(q_IB_meas[use]),
-        np.ascontiguousarray(np.broadcast_to(R_B, (K, 3, 3))),
+        np.ascontiguousarray(np.broadcast_to(R_B, (K, 3, 3)) if R_j is None else R_j[use]),
         sigma_v, sigma_u, np.ascontiguousarray(q0), np.zeros(3), P0, float(gate), True, RESET_AFTER)
     nis = np.full(m, np.nan)
     accepted = np.zeros(m, dtype=bool)
@@ -216,6 +281,7 @@ def filter_dataset(ds, calib=None, *, sigma_v=None, sigma_u=None, gate=DEFAULT_G
         "sigma_v": sigma_v,
         "sigma_u": sigma_u,
         "star_sigma_S": star_sigma,
+        "star_sigma_heads": sigma_heads,
         "gate": float(gate),
         "i_star_init": int(j0),
     }

@@ -282,6 +282,17 @@ def _median_hz(t):
     return 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else float("nan")
 
 
+def _level(v, scale, unit, si_unit):
+    """A stated noise level, one number or one per gyro (the same: one number), in ``unit``
+    (``v / scale``) with its SI value (``si_unit``) under it."""
+    a = np.atleast_1d(np.asarray(v, float))
+    if a.size > 1 and np.all(a == a[0]):
+        a = a[:1]
+    per = " per gyro" if a.size > 1 else ""
+    return Cell(", ".join(f"{x / scale:.4g}" for x in a) + f" {unit}{per}",
+                (", ".join(f"{x:.4e}" for x in a) + f" {si_unit}",))
+
+
 def sensor_table(dataset):
     """Sensor specs and mountings as the dataset states them (``meta.json``)."""
     sp = dataset.spec
@@ -289,10 +300,10 @@ def sensor_table(dataset):
             ["gyro sample rate (median)", f"{_median_hz(dataset.gyro.t):.4g} Hz"],
             ["star-tracker sample rate (median)", f"{_median_hz(dataset.star.t):.4g} Hz"]]
     rows.append(["gyro angle random walk",
-                 Cell(f"{sp.gyro_arw / DEG_PER_SQRT_H:.4g} °/√h", (f"{sp.gyro_arw:.4e} rad/√s",))
+                 _level(sp.gyro_arw, DEG_PER_SQRT_H, "°/√h", "rad/√s")
                  if sp.gyro_arw is not None else Cell("not stated: estimated from the data", cls="nd")])
     rows.append(["gyro rate random walk",
-                 Cell(f"{sp.gyro_rrw / DEG_PER_H_PER_SQRT_H:.4g} °/h/√h", (f"{sp.gyro_rrw:.4e} rad/s^1.5",))
+                 _level(sp.gyro_rrw, DEG_PER_H_PER_SQRT_H, "°/h/√h", "rad/s^1.5")
                  if sp.gyro_rrw is not None else Cell("not stated", cls="nd")])
     if sp.star_sigma is not None:
         s = np.asarray(sp.star_sigma, float)
@@ -301,8 +312,12 @@ def sensor_table(dataset):
                           (", ".join(f"{x:.3e}" for x in s) + " rad",))])
     else:
         rows.append(["star-tracker noise 1σ", Cell("not stated: estimated from the data", cls="nd")])
-    rows += [["nominal gyro mounting q_BG", _fmt_any(np.round(np.asarray(dataset.q_BG, float), 9))],
-             ["nominal star-tracker mounting q_BS", _fmt_any(np.round(np.asarray(dataset.q_BS, float), 9))],
+    if getattr(dataset, "gyro_axes_B", None) is not None:  # a unit of N single-axis gyros
+        rows += [[f"gyro {i + 1} sensing axis in B", _fmt_any(np.round(np.asarray(a, float), 9))]
+                 for i, a in enumerate(dataset.gyro_axes_B)]
+    else:
+        rows.append(["nominal gyro mounting q_BG", _fmt_any(np.round(np.asarray(dataset.q_BG, float), 9))])
+    rows += [["nominal star-tracker mounting q_BS", _fmt_any(np.round(np.asarray(dataset.q_BS, float), 9))],
              ["star-tracker latency", f"{dataset.star_latency_s:g} s"]]
     if dataset.epoch:
         rows.append(["epoch (t = 0)", dataset.epoch])

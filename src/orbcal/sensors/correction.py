@@ -4,14 +4,15 @@ model ``ω*_G = M ω_S + b`` (``../shared/interface.md``, "The model that is cal
 One function for every estimator and for the bound: on rates sampled at instants or on the
 mean rates of intervals (:func:`correct_rates`), on angle increments
 (:func:`correct_increments`, ``φ_S = M⁻¹(φ_G − b Δt)``), and one numba twin for a kernel's
-time loop (:func:`correct_into`).
+time loop (:func:`correct_into`); for a unit of N gyros the least-squares rate of the channels
+present in each row (:func:`correct_unit`, ``M⁺ = (MᵀM)⁻¹Mᵀ``).
 """
 
 import numpy as np
 
 from orbcal._jit import jit
 
-__all__ = ["correct_rates", "correct_increments", "correct_into"]
+__all__ = ["correct_rates", "correct_increments", "correct_into", "correct_unit"]
 
 
 def _apply(Minv, X):
@@ -60,3 +61,27 @@ def correct_into(Minv, w_G, b_G, out):
     x, y, z = w_G[0] - b_G[0], w_G[1] - b_G[1], w_G[2] - b_G[2]
     for r in range(3):
         out[r] = Minv[r, 0] * x + Minv[r, 1] * y + Minv[r, 2] * z
+
+
+def correct_unit(omega_G, b, M):
+    """``ω_S = M⁺(ω* − b)``, the unweighted least-squares rate of the N channels, row by row
+    (``M⁻¹`` and :func:`correct_rates` for a triad).
+
+    In a row where some channels are NaN (missing) the rate is the least-squares fit of the
+    others; it is NaN where those cannot determine the three components. ``omega_G`` (n, N)
+    or (N,) rad/s, ``b`` (N,) rad/s, ``M`` (N, 3); returns (n, 3) or (3,) rad/s in S.
+    """
+    M = np.asarray(M, float)
+    w = np.asarray(omega_G, dtype=float)
+    one = w.ndim == 1
+    M_pinv = np.linalg.pinv(M)  # (3, N); M⁻¹ for a triad
+    y = np.atleast_2d(w) - np.asarray(b, float)
+    out = correct_rates(np.atleast_2d(w), b, M_pinv) if M.shape[0] == 3 else y @ M_pinv.T
+    for k in np.flatnonzero(~np.isfinite(y).all(axis=1)):
+        ok = np.isfinite(y[k])
+        Mk = M[ok]
+        if Mk.shape[0] < M.shape[1] or np.linalg.matrix_rank(Mk) < M.shape[1]:
+            out[k] = np.nan
+        else:
+            out[k] = np.linalg.lstsq(Mk, y[k, ok], rcond=None)[0]
+    return out[0] if one else out
