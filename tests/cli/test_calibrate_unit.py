@@ -2,6 +2,7 @@
 ``redundant`` built-in): checked, calibrated per gyro, tabulated; a unit's mistake is named."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
@@ -92,3 +93,37 @@ def test_the_unit_ekf_is_compared_with_the_batch(redundant, tmp_path):
     b, e = doc["per_method"]["batch"], doc["per_method"]["ekf"]
     d = (np.asarray(e["gyro_bias"]) - np.asarray(b["gyro_bias"])) / np.asarray(e["gyro_bias_sigma"])
     assert np.all(np.abs(d) < 3), d
+
+
+# the paper's methods as the headline, the report of per-gyro levels, the filter on the unit ----
+
+def test_the_paper_methods_as_the_headline_of_a_unit(redundant, tmp_path):
+    """Their virtual triad heads the file (3 values, as they can give no more) with no bound of
+    its own; the unit's methods stay under per_method (exit 1 before: the bound's IndexError)."""
+    out = tmp_path / "cal"
+    res = runner.invoke(app, ["calibrate", str(redundant), "--out", str(out), "--method", "paper", "--no-report"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads((out / "calibration.json").read_text())
+    assert doc["method"] == "paper" and len(doc["gyro_bias"]) == 3 and doc.get("crlb") is None
+    assert len(doc["per_method"]["batch"]["gyro_bias"]) == 4
+    assert any("virtual triad" in w for w in doc["warnings"])
+
+
+SIX = Path(__file__).resolve().parents[2] / "examples" / "units" / "six_gyro.toml"
+
+
+@pytest.mark.skipif(not SIX.is_file(), reason="examples/units/six_gyro.toml absent")
+def test_a_unit_with_per_gyro_noise_gets_its_report_and_filter(tmp_path):
+    """Six gyros, each its own ARW (the report's sensor table raised on it: exit 1), then
+    ``orbcal filter`` with that calibration (it raised on an N×3 calibration: exit 1)."""
+    ds, out = tmp_path / "six", tmp_path / "cal"
+    assert runner.invoke(app, ["simulate", str(SIX), "--out", str(ds)]).exit_code == 0
+    res = runner.invoke(app, ["calibrate", str(ds), "--out", str(out), "--no-compare"])
+    assert res.exit_code == 0, res.output
+    html = (out / "report.html").read_text()
+    assert "°/√h per gyro" in html and "gyro 6 sensing axis in B" in html
+    res = runner.invoke(app, ["filter", str(ds), "--calibration", str(out / "calibration.json"), "--out",
+                              str(tmp_path / "f")])
+    assert res.exit_code == 0, res.output
+    rows = pacsv.read_csv(tmp_path / "f" / "filter.csv")
+    assert rows.num_rows > 1000 and "(0 rejected" in res.output
