@@ -41,11 +41,29 @@ class FleetOutcome:
     failed: list = field(default_factory=list)
 
 
-def trend_schema() -> pa.Schema:
+def trend_schema(unit_columns=()) -> pa.Schema:
+    """The trend table's columns: the dataset, its epoch and status, the triad's 12 parameters
+    and σ (:data:`~orbcal.montecarlo.runs.PARAMETERS`), then any unit's (:func:`unit_values`);
+    a row has NaN where its hardware has no such parameter."""
     cols = [("dataset", pa.string()), ("path", pa.string()), ("epoch", pa.string()),
             ("epoch_utc", pa.timestamp("us", tz="UTC")), ("method", pa.string()), ("status", pa.string())]
-    cols += [c for p in PARAMETERS for c in ((p, pa.float64()), (f"sigma_{p}", pa.float64()))]
+    cols += [c for p in PARAMETERS + tuple(unit_columns) for c in ((p, pa.float64()), (f"sigma_{p}", pa.float64()))]
     return pa.schema(cols)
+
+
+_FIXED = ("dataset", "path", "epoch", "epoch_utc", "method", "status")
+
+
+def _unit_columns(rows):
+    """The unit parameters the rows hold, in a stable order: per gyro, heads, then τ."""
+    names = {k for r in rows for k in r if not k.startswith("sigma_")} - set(PARAMETERS) - set(_FIXED)
+
+    def key(n):
+        kind, _, rest = n.partition("_")
+        order = {"b": 0, "dk": 1, "axis": 2, "alpha": 3, "tau": 4}[kind]
+        first = rest.split("_")[0]
+        return (order, int(first) if first.isdigit() else 0, rest)
+    return sorted(names, key=key)
 
 
 def calibrate_path(path: str, method: str) -> dict:
@@ -69,12 +87,42 @@ def calibrate_path(path: str, method: str) -> dict:
             r = orbcal.calibrate(ds, method=method)
             doc = calibration_document({method: r}, method, data_block(ds, r))
             doc["warnings"] = list(ds.warnings) + list(doc.get("warnings", []))
-            value, P = parameter_values(r)
-            sigma = np.sqrt(np.clip(np.diag(P), 0.0, None))
+            if r.triad:
+                value, P = parameter_values(r)
+                sigma = np.sqrt(np.clip(np.diag(P), 0.0, None))
+                value = dict(zip(PARAMETERS, value.tolist(), strict=True))
+                sigma = dict(zip(PARAMETERS, sigma.tolist(), strict=True))
+            else:
+                value, sigma = unit_values(doc)
             return {"status": "ok", "epoch": ds.epoch, "time_system": _time_system(ds.meta), "document": doc,
-                    "value": value.tolist(), "sigma": sigma.tolist()}
+                    "value": value, "sigma": sigma}
         except Exception as exc:  # noqa: BLE001 - one bad dataset is its row, the others go on
             return _failed(failure_reason(exc))
+
+
+def unit_values(doc):
+    """``(value, sigma)`` dicts of a unit's ``calibration.json`` document: per gyro i (from 1)
+    ``b_i`` (rad/s), ``dk_i``, ``axis_i_u``, ``axis_i_v`` (rad), each further head's
+    ``alpha_<id>_x|y|z`` (rad) and, when estimated, ``tau`` (s). None σ (not determined) is NaN."""
+    value, sigma = {}, {}
+
+    def put(name, v, s):
+        value[name] = float(v)
+        sigma[name] = math.nan if s is None else float(s)
+
+    for i, (b, sb) in enumerate(zip(doc["gyro_bias"], doc["gyro_bias_sigma"], strict=True), start=1):
+        put(f"b_{i}", b, sb)
+    for i, (k, sk) in enumerate(zip(doc["scale_factor_error"], doc["scale_factor_error_sigma"], strict=True), start=1):
+        put(f"dk_{i}", k, sk)
+    for i, (a, sa) in enumerate(zip(doc["axis_error"], doc["axis_error_sigma"], strict=True), start=1):
+        for c, v, sv in zip("uv", a, sa, strict=True):
+            put(f"axis_{i}_{c}", v, sv)
+    for h, e in (doc.get("star_heads") or {}).items():
+        for c, v, sv in zip("xyz", e["relative_alignment_error"], e["relative_alignment_error_sigma"], strict=True):
+            put(f"alpha_{h}_{c}", v, sv)
+    if doc.get("star_latency_s") is not None:
+        put("tau", doc["star_latency_s"], doc.get("star_latency_s_sigma"))
+    return value, sigma
 
 
 def _failed(status: str) -> dict:
@@ -182,12 +230,17 @@ def calibrate_many(dataset_paths, out_dir, *, scheduler=None, workers=None, meth
         r = results[name]
         row = {"dataset": name, "path": str(p), "epoch": r["epoch"],
                "epoch_utc": _epoch_utc(r["epoch"], r.get("time_system")), "method": method, "status": r["status"]}
-        for k, q in enumerate(PARAMETERS):
-            row[q] = math.nan if r["value"] is None else r["value"][k]
-            row[f"sigma_{q}"] = math.nan if r["sigma"] is None else r["sigma"][k]
+        for q in PARAMETERS + tuple(k for k in (r["value"] or {}) if k not in PARAMETERS):
+            row[q] = (r["value"] or {}).get(q, math.nan)
+            row[f"sigma_{q}"] = (r["sigma"] or {}).get(q, math.nan)
         rows.append(row)
     rows.sort(key=lambda r: (r["epoch_utc"] is None, r["epoch_utc"] or datetime.min.replace(tzinfo=UTC)))
-    table = pa.Table.from_pylist(rows, schema=trend_schema())
+    extra = _unit_columns(rows)
+    for row in rows:  # NaN where a row's hardware has no such parameter (as for a failed dataset)
+        for q in extra:
+            row.setdefault(q, math.nan)
+            row.setdefault(f"sigma_{q}", math.nan)
+    table = pa.Table.from_pylist(rows, schema=trend_schema(extra))
     trend_path = out / "trend.parquet"
     tmp = out / ".trend.parquet.tmp"
     pq.write_table(table, tmp)
@@ -216,10 +269,14 @@ def fig_trend(table: pa.Table):
     x_all = np.array([None if e is None else np.datetime64(e.replace(tzinfo=None), "us") for e in epochs],
                      dtype="datetime64[us]") if use_time else np.arange(len(names))
     fig, axes = new_figure(3, 1, width=9.0, height=9.0, sharex=True)
-    groups = [("zero drift b", "b_"), ("scale-factor error δK", "dK_"), ("misalignment δΨ", "dPsi_")]
-    for g, (title, prefix) in enumerate(groups):
+    groups = [("zero drift b", ("b_",)), ("scale-factor error δK", ("dK_", "dk_")),
+              ("misalignment δΨ / axis error", ("dPsi_", "axis_"))]
+    shown = [c for c in table.column_names if not c.startswith("sigma_") and c not in _FIXED
+             and not np.all(np.isnan(table.column(c).to_numpy()[ok]))]  # a unit's rows: no triad columns
+    for g, (title, prefixes) in enumerate(groups):
         ax = axes[g, 0]
-        for k, p in enumerate(q for q in PARAMETERS if q.startswith(prefix)):
+        scale, unit = display_unit(prefixes[0])
+        for k, p in enumerate(q for q in shown if q.startswith(prefixes)):
             scale, unit = display_unit(p)
             v = table.column(p).to_numpy()[ok] / scale
             s = table.column(f"sigma_{p}").to_numpy()[ok] / scale

@@ -44,7 +44,7 @@ def display_unit(p: str):
     """``(scale SI per display unit, unit label)`` of parameter ``p``."""
     if p.startswith("b_"):
         return DEG_PER_H, "°/h"
-    if p.startswith("dK_"):
+    if p.startswith(("dK_", "dk_")):  # the triad's δK, a unit gyro's scale-factor error
         return PPM, "ppm"
     return ARCSEC, "arcsec"
 
