@@ -136,3 +136,15 @@ def test_part_files_are_whole_or_absent(tmp_path):
     assert remove_temporaries(d) == 1 and not list(d.glob(".*"))
     write_part(d, rows, False)  # the same run twice (parts copied together by hand): counted once
     assert read_runs(d).num_rows == 1
+
+
+def test_a_campaign_of_a_gyro_unit_is_refused_up_front():
+    """A unit of single-axis gyros (``gyro.axes_B``): runs.parquet holds a triad's 12 parameters, so
+    every run's row was a failure reason (a broadcast ValueError) after hours of simulation; the
+    campaign is now refused before any run, naming the key (exit 2 on the command line)."""
+    from orbcal.errors import OrbcalInputError
+    from orbcal.scenario import load_scenario
+
+    with pytest.raises(OrbcalInputError, match=r"gyro\.axes_B") as err:
+        campaign_spec(load_scenario("redundant"), seed=1, methods=["batch"])
+    assert "\n" not in str(err.value) and "orbcal calibrate DATASET DATASET" in str(err.value)

@@ -84,6 +84,11 @@ def campaign_spec(scenario, *, seed=None, methods=None, duration=None, closed_lo
     seed = scenario.simulation.seed if seed is None else int(seed)
     if seed < 0:
         raise OrbcalInputError(f"--seed: must be >= 0, got {seed}")
+    if getattr(scenario.gyro, "axes_B", None) is not None:  # every run would fail (runs.PARAMETERS)
+        raise OrbcalInputError(
+            f"scenario {scenario.name!r}: a campaign of a unit of single-axis gyros (gyro.axes_B) is not supported: "
+            "runs.parquet holds a triad's 12 parameters (b, δK, δΨ); simulate the runs and calibrate them with "
+            "`orbcal calibrate DATASET DATASET...`, whose trend has the per-gyro parameters")
     return CampaignSpec(scenario=scenario.model_dump(mode="json"), seed=seed, methods=methods,
                         duration=None if duration is None else float(duration), closed_loop=bool(closed_loop))
 
