@@ -26,7 +26,8 @@ from orbcal.calibration.joint.status import ACCEPTED, INIT
 from orbcal.estimation.robust import robust_sigma
 
 __all__ = ["moving_average", "shrink_insignificant", "shrink_from_cumulative", "filtered_rate", "jacobian_rates",
-           "gyro_jacobian_rates", "gyro_layout", "jacobian_rates_pair", "SHRINK_K", "WINDOW_S", "DETECT_S"]
+           "gyro_jacobian_rates", "gyro_layout", "jacobian_rates_pair", "interp3", "SHRINK_K", "WINDOW_S",
+           "DETECT_S"]
 
 SHRINK_K = 4.0
 WINDOW_S = 1.0
@@ -104,7 +105,7 @@ def moving_average(t_g, f, window, *, per_interval=True):
 
 
 @jit
-def _interp3(x, xp, fp, out):
+def interp3(x, xp, fp, out):
     """``out[:, k] = np.interp(x, xp, fp[:, k])`` (k < 3, ``xp`` increasing, ``x`` in any order,
     fastest ascending): numpy's arithmetic (ends held, a node's own value, ``slope (x − x_j) + f_j``,
     from the other end when that is NaN)."""
@@ -150,7 +151,7 @@ def _window_noise(t_g, cum, detect):
     if edges.size < 8:
         return np.zeros(3)
     c_e = np.empty((edges.size, 3))
-    _interp3(edges, t_g, cum, c_e)  # np.interp of each column
+    interp3(edges, t_g, cum, c_e)  # np.interp of each column
     means = np.diff(c_e, axis=0) / detect
     d = np.diff(means, axis=0)
     return robust_sigma(d) / np.sqrt(2.0)
@@ -241,40 +242,17 @@ def jacobian_rates(t_g, w_mid, t_s, prev):
     return w_j
 
 
-@jit
-def _filtered_cumulative_pair(t_g, w_prev, w_mid, t_s, idx, resets, init, cum, cum2):
-    """``cum``: :func:`_cumulative` (per interval) of :func:`filtered_rate` of ``w_prev``, and ``cum2``
-    of ``w_mid``: their arithmetic in one loop, no filtered-rate array."""
-    j = 1
-    m = idx.shape[0]
-    for k in range(3):
-        cum[0, k] = 0.0
-        cum2[0, k] = 0.0
-    for i in range(w_prev.shape[0]):
-        tm = 0.5 * (t_g[i] + t_g[i + 1])
-        while j < m and t_s[idx[j]] < tm:
-            j += 1
-        h = t_g[i + 1] - t_g[i]
-        corr = 0 < j < m and tm > t_s[idx[0]] and not init[idx[j]]
-        dt = t_s[idx[j]] - t_s[idx[j - 1]] if corr else 1.0
-        for k in range(3):
-            v = w_prev[i, k]
-            if corr:
-                v += resets[idx[j], k] / dt
-            cum[i + 1, k] = cum[i, k] + v * h
-            cum2[i + 1, k] = cum2[i, k] + w_mid[i, k] * h
-
-
 def jacobian_rates_pair(t_g, w_mid, t_s, prev, *, window=WINDOW_S, detect=DETECT_S, k=SHRINK_K):
     """``(jacobian_rates(t_g, w_mid, t_s, prev), jacobian_rates(t_g, w_mid, t_s, None))``, the
     second (``w_mid`` itself averaged and shrunk) in the same sweep over the windows: the same numbers."""
     if prev is None:
         w_j = jacobian_rates(t_g, w_mid, t_s, None)
         return w_j, w_j
+    f = np.empty_like(prev.w_mid)
+    filtered_rate(t_g, prev.w_mid, t_s, np.flatnonzero(prev.status >= ACCEPTED), prev.resets, prev.status == INIT, f)
     cum, cum2 = np.empty((t_g.size, 3)), np.empty((t_g.size, 3))
-    w_prev, w_mid = np.ascontiguousarray(prev.w_mid, dtype=float), np.ascontiguousarray(w_mid, dtype=float)
-    _filtered_cumulative_pair(t_g, w_prev, w_mid, t_s, np.flatnonzero(prev.status >= ACCEPTED), prev.resets,
-                              prev.status == INIT, cum, cum2)
+    _cumulative(t_g, f, True, cum)
+    _cumulative(t_g, np.ascontiguousarray(w_mid, dtype=float), True, cum2)
     thr2, thr2_2 = (k * _window_noise(t_g, cum, detect)) ** 2, (k * _window_noise(t_g, cum2, detect)) ** 2
     w_j, w_t = np.empty((t_g.size - 1, 3)), np.empty((t_g.size - 1, 3))
     _mean_shrunk_pair(t_g, cum, cum2, float(window), float(detect), thr2, thr2_2, w_j, w_t)

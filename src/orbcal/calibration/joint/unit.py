@@ -306,7 +306,7 @@ def run_pass(um: UnitModel, b, M, alpha, tau, latency, prev, prior, gate, cov=Tr
     if cov and latency:
         w_t = w_j if w_t is None else w_t  # given, or no previous pass: the same without prev
         t_mid = 0.5 * (um.t_g[1:] + um.t_g[:-1])
-        _r._interp3(t_s, t_mid, np.ascontiguousarray(w_t, float), w_tau)
+        _r.interp3(t_s, t_mid, np.ascontiguousarray(w_t, float), w_tau)
     n_k = _padded(n)
     x0 = np.zeros(n_k)
     x0[3:3 + N] = -b
