@@ -64,3 +64,15 @@ def test_a_calibration_of_another_shape_is_a_one_line_dataset_error(redundant):
     with pytest.raises(DatasetError, match="do not fit the dataset's 4 gyro channels") as err:
         filter_dataset(redundant, wrong)
     assert "\n" not in str(err.value)
+
+
+def test_rows_whose_live_gyros_give_no_rate_are_left_out_and_counted(redundant):
+    """Gyros 1 and 3 (the opposite pair) also dead from 1500 s: gyros 2 and 4 span no three axes."""
+    g = redundant.gyro
+    w = np.array(g.omega_G, float)
+    w[g.t >= 1500.0, 0] = np.nan
+    w[g.t >= 1500.0, 2] = np.nan
+    ds = dataclasses.replace(redundant, gyro=dataclasses.replace(g, omega_G=w))
+    res = filter_dataset(ds, None)
+    assert res["gyro_rows_without_rate"] == int(np.sum(g.t >= 1500.0))
+    assert res["t"][-1] < 1500.0

@@ -39,6 +39,9 @@ def filter_command(
     (Path(out) / "run.json").write_text(json.dumps(run, indent=2))
     for w in ds.warnings:
         console.print(f"warning: {w}", markup=False)
+    if res["gyro_rows_without_rate"]:
+        console.print(f"warning: {res['gyro_rows_without_rate']} gyro rows left out: their live gyros do not span "
+                      "three axes", markup=False)
     if aem is not None:
         from orbcal.telemetry.aem import DEFAULT_EPOCH
 

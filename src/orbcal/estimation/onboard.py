@@ -39,10 +39,11 @@ def _is_unit(ds, calib):
 
 
 def _corrected_gyro(ds, calib):
-    """``(t, ω_B, M⁺, C_BS)``: the gyro corrected by the calibration, in B (rad/s); ``M⁺``
-    (3, N) maps the channels to S (``M⁻¹`` for a triad). A unit of N gyros: the least-squares
-    rate of the channels present in each row (:func:`~orbcal.sensors.correction.correct_unit`);
-    the rows where they do not give three axes are left out."""
+    """``(t, ω_B, M⁺, C_BS, n_left_out)``: the gyro corrected by the calibration, in B (rad/s);
+    ``M⁺`` (3, N) maps the channels to S (``M⁻¹`` for a triad). A unit of N gyros: the
+    least-squares rate of the channels present in each row
+    (:func:`~orbcal.sensors.correction.correct_unit`); the ``n_left_out`` rows where they do not
+    give three axes are left out."""
     t_g, omega_G = ds.gyro.rates()
     t_g = np.asarray(t_g, dtype=float)
     omega_G = np.asarray(omega_G, dtype=float)
@@ -58,7 +59,8 @@ def _corrected_gyro(ds, calib):
             raise DatasetError("calibration: the gyro_matrix's rows do not span three axes")
         omega_S = correct_unit(np.where(ds.gyro.rates_ok(), omega_G, np.nan), b, M)
         keep = np.isfinite(omega_S).all(axis=1)
-        return t_g[keep], np.ascontiguousarray(omega_S[keep] @ C_BS.T), np.linalg.pinv(M), C_BS
+        return (t_g[keep], np.ascontiguousarray(omega_S[keep] @ C_BS.T), np.linalg.pinv(M), C_BS,
+                int(np.count_nonzero(~keep)))
     if calib is None:
         M, b_G = ds.C_GS, np.zeros(3)
     else:
@@ -67,12 +69,12 @@ def _corrected_gyro(ds, calib):
         raise ValueError("The calibration's gyro_matrix is not invertible")
     M_inv = np.linalg.inv(M)
     omega_B = correct_rates(omega_G, b_G, C_BS @ M_inv)  # ω_B = C_BS M⁻¹ (ω*_G − b)
-    return t_g, np.ascontiguousarray(omega_B), M_inv, C_BS
+    return t_g, np.ascontiguousarray(omega_B), M_inv, C_BS, 0
 
 
 def _rate_noise(level, M_inv):
     """The largest σ of ``M⁺ n`` for channel noise ``level`` (one number or one per channel):
-    ``level ‖M⁻¹‖₂`` for one level (the triad's)."""
+    ``level ‖M⁻¹‖₂`` for one level (a triad's: the noise through the correction)."""
     lv = np.broadcast_to(np.asarray(level, float), (M_inv.shape[1],))
     return float(np.sqrt(np.max(np.linalg.eigvalsh(M_inv @ np.diag(lv**2) @ M_inv.T))))
 
@@ -198,7 +200,7 @@ def filter_dataset(ds, calib=None, *, sigma_v=None, sigma_u=None, gate=DEFAULT_G
     star-tracker σ per axis of S is estimated from the star-to-star rotations against
     the gyro's.
     """
-    t_g, omega_B, M_inv, C_BS = _corrected_gyro(ds, calib)
+    t_g, omega_B, M_inv, C_BS, rateless = _corrected_gyro(ds, calib)
     if len(t_g) < 2:
         raise DatasetError(f"{ds.source or 'dataset'}: fewer than 2 gyro samples")
     t_s = np.asarray(ds.star.t, dtype=float)  # measurement instants (latency removed by the reader)
@@ -206,15 +208,11 @@ def filter_dataset(ds, calib=None, *, sigma_v=None, sigma_u=None, gate=DEFAULT_G
     in_span = np.flatnonzero((t_s >= t_g[0]) & (t_s <= t_g[-1]))
     if len(in_span) == 0:
         raise DatasetError(f"{ds.source or 'dataset'}: no star sample inside the gyro time span")
-    gain = float(np.linalg.norm(M_inv, 2))
     spec = ds.spec
-    unit = _is_unit(ds, calib)
     if sigma_v is None:
-        sigma_v = ((_rate_noise(spec.gyro_arw, M_inv) if unit else spec.gyro_arw * gain) if spec.gyro_arw is not None
-                   else _estimate_sigma_v(t_g, omega_B))
+        sigma_v = _rate_noise(spec.gyro_arw, M_inv) if spec.gyro_arw is not None else _estimate_sigma_v(t_g, omega_B)
     if sigma_u is None:
-        sigma_u = ((_rate_noise(spec.gyro_rrw, M_inv) if unit else spec.gyro_rrw * gain) if spec.gyro_rrw is not None
-                   else DEFAULT_SIGMA_U)
+        sigma_u = _rate_noise(spec.gyro_rrw, M_inv) if spec.gyro_rrw is not None else DEFAULT_SIGMA_U
     sigma_v, sigma_u = float(sigma_v), float(sigma_u)
 
     i0, i1 = in_span[0], in_span[-1] + 1
@@ -277,6 +275,7 @@ def filter_dataset(ds, calib=None, *, sigma_v=None, sigma_u=None, gate=DEFAULT_G
         "nis": nis,
         "accepted": accepted,
         "rejected_star_samples": int(np.count_nonzero(in_mask & ~accepted)),
+        "gyro_rows_without_rate": int(rateless),
         "resets": int(np.count_nonzero(reset_u)),
         "sigma_v": sigma_v,
         "sigma_u": sigma_u,
