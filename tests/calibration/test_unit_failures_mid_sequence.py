@@ -48,7 +48,9 @@ def test_the_batch_converges_when_a_gyro_fails_in_the_turns_about_x(seed):
     ds = _redundant({"1": 1000.0}, seed=seed)
     r = orbcal.calibrate(ds, method="batch", estimate_latency=True)
     assert r.diagnostics["converged"], r.diagnostics["steps_sigma"]
-    assert r.diagnostics["lost_passes"] >= 1  # the safeguard was needed (without it: no convergence, 224σ on seed 4)
+    # the safeguard was needed here (lost_passes 1-3 on this machine; without it no convergence, 224σ on
+    # seed 4), but whether a pass is lost depends on the passes' rounding: the mechanism itself is tested
+    # deterministically below
     assert r.diagnostics["undetermined"] == ["M[0,1]", "M[0,2]"]  # gyro 1 never saw a turn about y or z
     z = _z(r, ds.truth)
     assert np.all(np.abs(z) < 3.0), z  # measured: max 1.21 (seed 3), 1.27 (seed 4)
@@ -74,3 +76,33 @@ def test_a_unit_left_with_two_gyros_stops_using_the_stars_it_cannot_follow():
         assert np.all(np.abs(z) < 3.0), (method, z)  # measured: max 1.12 (batch), 1.11 (ekf)
         if method == "batch":
             assert r.diagnostics["converged"]
+
+
+def test_a_pass_that_loses_the_attitude_is_not_taken(monkeypatch):
+    """The second full pass is made to lose the attitude (every star sample rejected): it is not a
+    step; the point goes back half way and the passes go on to the same solution."""
+    from dataclasses import replace
+
+    import orbcal.calibration.joint.unit_batch as ub
+    from orbcal.calibration.joint.status import REJECTED
+
+    ds = orbcal.simulate(orbcal.load_scenario("redundant"), seed=1, duration=1200.0)
+    clean = orbcal.calibrate(ds, method="batch")
+    calls = {"full": 0}
+    run_pass = ub.run_pass
+
+    def losing(um, b, M, alpha, tau, latency, prev, *args, **kw):
+        res = run_pass(um, b, M, alpha, tau, latency, prev, *args, **kw)
+        if prev is not None and kw.get("cov", True):
+            calls["full"] += 1
+            if calls["full"] == 2:
+                return replace(res, status=np.full_like(res.status, REJECTED))
+        return res
+
+    monkeypatch.setattr(ub, "run_pass", losing)
+    r = orbcal.calibrate(ds, method="batch")
+    assert r.diagnostics["lost_passes"] == 1 and clean.diagnostics["lost_passes"] == 0
+    assert r.diagnostics["converged"]
+    sig = np.sqrt(np.diag(clean.covariance))[:16]
+    d = (np.concatenate([r.bias_G, r.M.ravel()]) - np.concatenate([clean.bias_G, clean.M.ravel()])) / sig
+    assert np.all(np.abs(d) < 0.05), d  # both converged (steps < 0.01σ) on the same data
