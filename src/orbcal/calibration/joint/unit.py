@@ -41,7 +41,8 @@ from orbcal.errors import DatasetError
 from orbcal.estimation.robust import robust_sigma
 
 __all__ = ["UnitModel", "UnitPass", "unit_model", "is_plain_triad", "unit_parameter_names", "parity_information",
-           "run_pass", "unit_prior", "head_measurements", "unique_rows", "PRIOR_SIGMA_ALPHA", "PRIOR_SIGMA_TAU"]
+           "run_pass", "unit_prior", "head_measurements", "unique_rows", "gives_rate", "PRIOR_SIGMA_ALPHA",
+           "PRIOR_SIGMA_TAU"]
 
 PRIOR_SIGMA_ALPHA = 1e-2  # rad: each further head's alignment to the reference head, centred on the nominal
 PRIOR_SIGMA_TAU = 0.1  # s: the latency, centred on meta.json's star_latency_s
@@ -201,6 +202,12 @@ def _head(heads_meta, h, ds):
     return q, (ds.spec.star_sigma if s is None else s)
 
 
+def gives_rate(rows):
+    """Whether the gyro rows ``(k, 3)`` of a channel pattern (their axes, or rows of ``M``)
+    determine a three-axis rate: at least three of them, of rank 3."""
+    return rows.shape[0] >= 3 and np.linalg.matrix_rank(rows) == 3
+
+
 def _gains(um: UnitModel, M):
     """Per channel pattern: ``G`` (P, 3, N) and ``G diag(σ_v²) Gᵀ`` (P, 3, 3)."""
     P, N = um.patterns.shape
@@ -208,11 +215,10 @@ def _gains(um: UnitModel, M):
     w = 1.0 / np.maximum(um.arw, 1e-300) ** 2 if np.all(um.arw > 0) else np.ones(N)
     for p in range(P):
         c = um.patterns[p]
-        Mc = M[c] * w[c, None]
-        info = M[c].T @ Mc
-        if c.sum() < 3 or np.linalg.matrix_rank(info) < 3:
+        if not gives_rate(M[c]):
             continue  # no rate from these channels: the interval is not propagated (G = 0)
-        Ginv = np.linalg.inv(info)
+        Mc = M[c] * w[c, None]
+        Ginv = np.linalg.inv(M[c].T @ Mc)
         Gs[p][:, c] = Ginv @ Mc.T
         GQ[p] = Gs[p] @ np.diag(um.arw**2) @ Gs[p].T
     return Gs, GQ

@@ -36,7 +36,7 @@ from orbcal.calibration.joint.ekf import JACOBIAN_REL_FLOOR, RATE_FLOOR, STAR_SI
 from orbcal.calibration.joint.noise import check_gauss_markov_meta
 from orbcal.calibration.joint.parameters import PRIOR_LIMITED, PRIOR_SIGMA_B, PRIOR_SIGMA_M, undetermined
 from orbcal.calibration.joint.status import GATE_NIS, StarStatus
-from orbcal.calibration.joint.unit import unique_rows, unit_model, unit_parameter_names, unit_prior
+from orbcal.calibration.joint.unit import gives_rate, unique_rows, unit_model, unit_parameter_names, unit_prior
 from orbcal.calibration.joint.unit_faults import (
     fit_leaving_out,
     note_left_out,
@@ -133,7 +133,7 @@ def _one_or_n(v):
 def _nominal_gain(H, mask, w):
     Hc = H[mask] * w[mask, None]
     G = np.zeros((3, H.shape[0]))
-    if mask.sum() >= 3 and np.linalg.matrix_rank(H[mask].T @ Hc) == 3:
+    if gives_rate(H[mask]):
         G[:, mask] = np.linalg.solve(H[mask].T @ Hc, Hc.T)
     return G
 

@@ -18,7 +18,7 @@ from dataclasses import replace
 import numpy as np
 
 from orbcal.calibration.joint.parity import detect_faults, parity_residual
-from orbcal.calibration.joint.unit import unique_rows
+from orbcal.calibration.joint.unit import gives_rate, unique_rows
 
 __all__ = ["parity_outputs", "isolated_jumps", "mask_channel", "fit_leaving_out", "note_left_out", "rateless",
            "rateless_warning", "WINDOW_BEFORE_S", "PARITY_ROWS"]
@@ -114,7 +114,7 @@ def rateless(um):
     """``(mask, spans)``: the star samples of ``um`` whose instant lies in a gyro interval whose
     live channels do not span three axes (their nominal axes of rank < 3), and those spans
     ``[(t_from, t_to, live channel numbers from 1)]``."""
-    full = np.array([p.sum() >= 3 and np.linalg.matrix_rank(um.H[p]) == 3 for p in um.patterns], bool)
+    full = np.array([gives_rate(um.H[p]) for p in um.patterns], bool)
     bad = ~full[um.pat]
     if not bad.any():
         return np.zeros(um.t_s.size, bool), []
